@@ -1,0 +1,50 @@
+"""The ``ffire`` command: thin subcommands over library functions.
+
+Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and
+``main(args) -> int``; modules are imported only when their command runs, so
+``ffire --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "show": ("baselines.show", "run one short scripted episode, print it and save it as a GIF"),
+    "baseline": ("baselines.baseline", "evaluate the clockwise scripted agent"),
+    "demos": ("baselines.demos", "generate demonstration episodes to a .npz file"),
+    "train": ("baselines.train", "train one of the four value-based learners over several seeds"),
+    "evaluate": ("baselines.evaluate", "evaluate the greedy policy of a training checkpoint"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ffire", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        # argument definitions live with the command; import lazily
+        importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    # Fast path: only import the module of the command that runs.
+    if argv and argv[0] in COMMANDS:
+        module_name, help_text = COMMANDS[argv[0]]
+        module = importlib.import_module(module_name)
+        parser = argparse.ArgumentParser(prog=f"ffire {argv[0]}", description=help_text)
+        module.add_arguments(parser)
+        args = parser.parse_args(argv[1:])
+        return int(module.main(args) or 0)
+    args = build_parser().parse_args(argv)
+    return int(importlib.import_module(args._module).main(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
