@@ -210,10 +210,12 @@ def _step_kernel(actions, cell, temp, fuel, pos, alive, n_burning, n_grass, cont
             for x in range(N):
                 if cell[b, y, x] != BURNING:
                     continue
-                fuel[b, y, x] -= 1.0
-                if fuel[b, y, x] <= 0.0:
+                f = fuel[b, y, x] - 1.0
+                if f <= 0.0:
+                    fuel[b, y, x] = 0.0  # a fractional fuel never goes negative
                     cell[b, y, x] = BURNT
                     continue
+                fuel[b, y, x] = f
                 nb += 1
                 for d in range(4):
                     ny = y + (d == 1) - (d == 0)
