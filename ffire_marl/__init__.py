@@ -3,5 +3,33 @@
 from ffire_marl.config import PAPER, FireConfig
 from ffire_marl.core import FireCore
 
+# adapters (thin views of FireCore)
+from ffire_marl import forest_fire_v0  # noqa: E402  (PettingZoo: parallel_env / raw_env / env)
+from ffire_marl.gym_env import ENV_ID, ForestFireEnv, ForestFireVectorEnv  # noqa: E402
+
 __version__ = "0.1.0"
-__all__ = ["FireConfig", "FireCore", "PAPER", "__version__"]
+__all__ = [
+    "ENV_ID",
+    "FireConfig",
+    "FireCore",
+    "ForestFireEnv",
+    "ForestFireVectorEnv",
+    "PAPER",
+    "__version__",
+    "forest_fire_v0",
+]
+
+
+def _register() -> None:
+    """Register ``ffire_marl/ForestFire-v0`` with Gymnasium once (safe on re-import/reload)."""
+    import gymnasium
+
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="ffire_marl.gym_env:ForestFireEnv",
+            vector_entry_point="ffire_marl.gym_env:ForestFireVectorEnv",
+        )
+
+
+_register()

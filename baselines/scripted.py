@@ -1,0 +1,162 @@
+"""The clockwise scripted agent (SPEC §2; the paper's Fig. 3 and Algorithm 1).
+
+With (x, y) the bulldozer (x = column, y = row, y grows downward) and (m, m) the fire
+origin (``config.fire_origin``), the two allowed actions are
+
+======================  =======
+quadrant condition      actions
+======================  =======
+x >= m and y >  m       S, W
+x >  m and y <= m       S, E
+x <= m and y <  m       N, E
+x <  m and y >= m       N, W
+======================  =======
+
+The four conditions partition every cell except the origin itself. The origin is
+unreachable for a living scripted bulldozer: it never starts there, and none of the
+origin's four neighbours has the move that enters it among its two actions. Should a
+hand-made observation put the bulldozer there anyway, it is treated as the first row
+(S, W).
+
+One decision: pick one of the two actions uniformly; if its target cell is inside the
+grid and burning ("dangerous"), draw again from the same two, at most 12 draws in all,
+and take the last draw anyway. Draws are independent, so a move is dangerous-but-taken
+only when both are dangerous, or when the one dangerous move came up 12 times running.
+
+The agent acts from the public observation only: plane 0 (its own position) and plane
+1 (burning cells), plus the fire origin from the config. A bulldozer with no position
+in plane 0 (dead) gets action 0 (N); the simulator ignores it.
+
+Randomness: every decision consumes exactly one double from a
+``numpy.random.Generator`` (seeded with ``seed``), whose top 12 bits are the 12 coin
+flips (bit i = draw i + 1; 0 = the first action of the row, 1 = the second). A decision
+is made — and a double consumed — for every bulldozer slot on every call, alive or not.
+:class:`ClockwisePolicy` draws an array of shape (B, k) per call in C order, so with
+B = 1, k = 1 it consumes the stream exactly as :class:`ClockwiseAgent` does, one
+``act`` per step. For k > 1 each bulldozer follows the rule from its own position (the
+others are ignored; the rule only looks at planes 0 and 1), and the draws of one call
+go env by env, bulldozer by bulldozer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ffire_marl.config import FireConfig
+from ffire_marl.core import ACTION_DELTAS, PLANE_BURNING, PLANE_SELF
+
+N, S, E, W = 0, 1, 2, 3
+MAX_DRAWS = 12
+
+# quadrant index -> the two allowed actions, in the table's order
+QUADRANT_ACTIONS = np.array([(S, W), (S, E), (N, E), (N, W)], dtype=np.int64)
+
+
+def quadrant(x, y, m: int):
+    """Row of the quadrant table for position(s) (x, y) around origin (m, m).
+
+    Works on scalars and arrays; 0: x>=m, y>m; 1: x>m, y<=m; 2: x<=m, y<m;
+    3: x<m, y>=m. The origin itself maps to 0 (unreachable, see the module doc).
+    """
+    x = np.asarray(x)
+    y = np.asarray(y)
+    q = np.zeros(np.broadcast(x, y).shape, dtype=np.int64)
+    q = np.where((x > m) & (y <= m), 1, q)
+    q = np.where((x <= m) & (y < m), 2, q)
+    q = np.where((x < m) & (y >= m), 3, q)
+    return q
+
+
+def allowed_actions(x, y, m: int) -> np.ndarray:
+    """The two allowed actions for position(s) (x, y): shape (..., 2)."""
+    return QUADRANT_ACTIONS[quadrant(x, y, m)]
+
+
+def _bits(u: np.ndarray) -> np.ndarray:
+    """Doubles in [0, 1) -> their top 12 bits as (..., 12) coin flips (0/1)."""
+    v = (np.asarray(u) * (1 << MAX_DRAWS)).astype(np.int64)  # uniform on 0..4095
+    shifts = np.arange(MAX_DRAWS - 1, -1, -1, dtype=np.int64)
+    return (v[..., None] >> shifts) & 1
+
+
+def _choose(pair: np.ndarray, danger: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Vectorised draw: pair (..., 2) actions, danger (..., 2) bool, u (...) doubles.
+
+    Returns the first of the 12 drawn actions that is not dangerous, or the 12th.
+    """
+    bits = _bits(u)                                            # (..., 12)
+    safe = ~np.take_along_axis(danger, bits, axis=-1)          # (..., 12)
+    first = np.where(safe.any(axis=-1), safe.argmax(axis=-1), MAX_DRAWS - 1)
+    pick = np.take_along_axis(bits, first[..., None], axis=-1)[..., 0]
+    return np.take_along_axis(pair, pick[..., None], axis=-1)[..., 0]
+
+
+class ClockwisePolicy:
+    """Batched clockwise agent: ``policy(obs (B, k, C, N, N)) -> (B, k) int64``.
+
+    ``__call__(obs, core=None)`` matches the runner's ``policy(obs, core)`` contract;
+    ``core`` is not used (the rule reads only the observation and the fire origin).
+    """
+
+    def __init__(self, config: FireConfig, seed: int | None = 0):
+        self.config = config
+        self.grid_size = config.grid_size
+        self.origin = config.fire_origin
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs: np.ndarray, core=None) -> np.ndarray:
+        obs = np.asarray(obs)
+        if obs.ndim != 5:
+            raise ValueError(f"obs: expected shape (B, k, C, N, N), got {obs.shape}")
+        Bn, K, _, n, n2 = obs.shape
+        if n != self.grid_size or n2 != self.grid_size:
+            raise ValueError(f"obs: expected a {self.grid_size}x{self.grid_size} grid, got {n}x{n2}")
+        u = self.rng.random((Bn, K))  # one double per decision, see the module doc
+        me = obs[:, :, PLANE_SELF].reshape(Bn, K, n * n)
+        alive = me.any(axis=-1)
+        flat = me.argmax(axis=-1)
+        y, x = np.divmod(flat, n)
+        m = self.origin[0]
+        pair = allowed_actions(x, y, m)                        # (B, k, 2)
+        tx = x[..., None] + ACTION_DELTAS[pair, 0]
+        ty = y[..., None] + ACTION_DELTAS[pair, 1]
+        inside = (tx >= 0) & (tx < n) & (ty >= 0) & (ty < n)
+        burning = obs[:, :, PLANE_BURNING].reshape(Bn, K, n * n)
+        cell = np.where(inside, np.clip(ty, 0, n - 1) * n + np.clip(tx, 0, n - 1), 0)
+        danger = inside & (np.take_along_axis(burning, cell, axis=-1) != 0)
+        act = _choose(pair, danger, u)
+        return np.where(alive, act, 0).astype(np.int64)
+
+
+class ClockwiseAgent:
+    """Single clockwise agent: ``act(obs (C, N, N)) -> int`` for one bulldozer.
+
+    Consumes its random stream exactly as :class:`ClockwisePolicy` with B = 1, k = 1.
+    """
+
+    def __init__(self, config: FireConfig, seed: int | None = 0):
+        self.config = config
+        self.grid_size = config.grid_size
+        self.origin = config.fire_origin
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> int:
+        obs = np.asarray(obs)
+        n = self.grid_size
+        if obs.ndim != 3 or obs.shape[1:] != (n, n):
+            raise ValueError(f"obs: expected shape (C, {n}, {n}), got {obs.shape}")
+        u = self.rng.random()
+        ys, xs = np.nonzero(obs[PLANE_SELF])
+        if len(xs) == 0:
+            return 0
+        x, y = int(xs[0]), int(ys[0])
+        a0, a1 = (int(a) for a in allowed_actions(x, y, self.origin[0]))
+        v = int(u * (1 << MAX_DRAWS))
+        action = a0
+        for i in range(MAX_DRAWS):
+            action = a1 if (v >> (MAX_DRAWS - 1 - i)) & 1 else a0
+            dx, dy = ACTION_DELTAS[action]
+            tx, ty = x + int(dx), y + int(dy)
+            if not (0 <= tx < n and 0 <= ty < n and obs[PLANE_BURNING, ty, tx]):
+                break
+        return action

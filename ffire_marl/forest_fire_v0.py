@@ -1,0 +1,482 @@
+# noqa: D212, D415
+"""
+# Forest Fire
+
+| Import               | `from ffire_marl import forest_fire_v0`                      |
+|----------------------|--------------------------------------------------------------|
+| Actions              | Discrete                                                     |
+| Parallel API         | Yes                                                          |
+| Manual Control       | No                                                           |
+| Agents               | `agents= ['bulldozer_0', ..., 'bulldozer_{k-1}']`            |
+| Agents               | k = `n_bulldozers` (1 in the paper; bulldozers can die)      |
+| Action Shape         | ()                                                           |
+| Action Values        | Discrete(4)                                                  |
+| Observation Shape    | (3, N, N) for k = 1, (4, N, N) for k > 1                     |
+| Observation Values   | {0, 1} (int8)                                                |
+| State Shape          | (3, N, N)                                                    |
+| State Values         | {0, 1} (int8)                                                |
+
+## Description
+
+The forest-fire-control simulator of Hammond, Schaap, Sabatelli and Wiering, *Forest Fire
+Control with Learning from Demonstration and Reinforcement Learning*. An N x N forest is
+all grass (trees) except the centre cell ``(N//2, N//2)``, which burns. Burning cells heat
+their four orthogonal neighbours; a cell whose temperature exceeds the ignition threshold
+ignites, and a burning cell burns out when its fuel is spent. Bulldozers move one cell
+per step and dig every cell they enter: dug cells never burn, so a closed line of dug
+cells around the fire *contains* it. A bulldozer that drives into a burning cell dies.
+
+This module is a thin PettingZoo view of the batched simulator
+:class:`ffire_marl.core.FireCore` (one environment, ``num_envs=1``): every rule
+(moves, digging, death, the fire, containment, rewards, observations, action masks) is
+computed there. See ``docs/environment.md`` for the rules in full and for the points where
+the paper's text and the authors' implementation differ.
+
+Coordinates: a cell is ``(x, y)`` = (column, row), ``y`` grows downward; observation
+planes are indexed ``[plane, y, x]``.
+
+## Action Space
+
+``Discrete(4)`` per bulldozer: ``0`` = N (y - 1), ``1`` = S (y + 1), ``2`` = E (x + 1),
+``3`` = W (x - 1). There is no idle action. A move off the grid leaves the bulldozer where
+it is. ``infos[agent]["action_mask"]`` (int8, shape (4,)) is 1 for the moves that stay on
+the grid and do not enter a burning cell; masking is advisory (the env accepts every
+action in 0..3).
+
+Actions must be integers: Python ``int``, NumPy integer scalars and 0-d integer arrays are
+accepted; ``bool``, floats (even ``1.0``), strings and arrays of other shapes raise
+``ValueError``.
+
+## Observation Space
+
+``Box(0, 1, (C, N, N), int8)`` per bulldozer, in the paper's plane order:
+
+| plane | content |
+|-------|---------|
+| 0 | this bulldozer's cell (all zeros once it is dead) |
+| 1 | burning cells |
+| 2 | dug cells (1 = dug; 1 = *not* dug with ``invert_dug_plane=True``, as the authors' code fed it) |
+| 3 | the other living bulldozers (only when k > 1) |
+
+Flattened, the k = 1 observation has 3N² inputs (300 for N = 10). ``state()`` is the
+global ``(3, N, N)`` view: all living bulldozers, burning cells, dug cells.
+
+## Rewards
+
+One reward per bulldozer per step. With the default ``reward_mode="priority"`` (the
+authors' implementation) exactly one of, by priority:
+
+1. ``contained_reward`` (+1000) the first time the fire is found contained (once per episode);
+2. ``death_reward`` (-1000) if a bulldozer died on this step;
+3. ``burnout_reward`` x p (+1000 p) when the fire has burnt out, p = fraction of cells never
+   burnt and never dug;
+4. ``step_reward`` (-1) otherwise.
+
+``reward_mode="sum"`` adds simultaneous rewards (the paper's text). For k > 1,
+``reward_sharing="team"`` (default) gives every bulldozer the same reward, counting any
+death; ``reward_sharing="individual"`` pays the death penalty only to the bulldozer that
+died.
+
+## Episode End
+
+* A bulldozer that enters a burning cell dies: it gets ``terminations[agent] = True`` on
+  that step and leaves ``agents``.
+* The episode *terminates* for every remaining bulldozer when no cell burns any more or
+  when every bulldozer is dead. Containment does **not** end the episode.
+* With ``max_cycles=M`` the episode is *truncated* for every remaining bulldozer after M
+  steps. The paper has no step limit (``max_cycles=None``, the default).
+
+After the episode is over (``agents == []``), ``step({})`` returns five empty dicts.
+
+## Arguments
+
+```python
+from ffire_marl import forest_fire_v0
+
+forest_fire_v0.parallel_env(grid_size=10, n_bulldozers=1, max_cycles=None, render_mode=None,
+    heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0, fuel=20.0,
+    start_radii=(1, 2, 3), reward_mode="priority", reward_sharing="team",
+    invert_dug_plane=False, contained_reward=1000.0, death_reward=-1000.0,
+    burnout_reward=1000.0, step_reward=-1.0)
+# or, equivalently, with a prepared rule set:
+forest_fire_v0.parallel_env(config=FireConfig(...), render_mode=None)
+```
+
+Every keyword except ``render_mode`` and ``config`` is a field of
+:class:`ffire_marl.config.FireConfig`, which validates it (``ValueError`` naming the field).
+``config=`` and field keywords are mutually exclusive. Unknown keywords raise ``TypeError``.
+
+`grid_size`: N, the grid is N x N (N >= 5; the paper uses 10 and 14).
+
+`n_bulldozers`: k, the number of bulldozers (1 in the paper).
+
+`max_cycles`: step limit reported as truncation (``None`` = no limit).
+
+`render_mode`: ``None``, ``"human"`` (pygame window), ``"rgb_array"`` or ``"ansi"``.
+
+`start_radii`: radii of the rings around the fire a bulldozer may start on.
+
+`heat_potential`, `heat_factor`, `ignition_threshold`, `fuel`: the fire model.
+
+`reward_mode`, `reward_sharing`, `*_reward`: the reward (see Rewards).
+
+`invert_dug_plane`: observation plane 2 as 1 = not dug (the authors' code).
+
+``reset(seed=None, options=None)``: ``seed`` seeds the start-cell stream (the same seed
+gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
+``options={"starts": {"bulldozer_0": (x, y), ...}}`` places every bulldozer exactly
+(all agents must be given). Other option keys are ignored.
+
+## Version History
+
+* v0: Initial release (ffire_marl 0.1.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.spaces import Box, Discrete
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from ffire_marl import render as _render
+from ffire_marl.config import FireConfig
+from ffire_marl.core import N_ACTIONS, FireCore
+
+__all__ = ["ForestFireParallelEnv", "build_config", "env", "parallel_env", "raw_env"]
+
+CONFIG_FIELDS = frozenset(f.name for f in dataclasses.fields(FireConfig))
+
+
+# --------------------------------------------------------------------------------------
+# helpers shared with gym_env
+# --------------------------------------------------------------------------------------
+def build_config(config: FireConfig | None = None, **kwargs: Any) -> FireConfig:
+    """A :class:`FireConfig` from either ``config`` or FireConfig field keywords.
+
+    Unknown keywords raise ``TypeError`` naming them; giving both ``config`` and field
+    keywords raises ``ValueError``; impossible values raise FireConfig's ``ValueError``.
+    """
+    unknown = sorted(set(kwargs) - CONFIG_FIELDS)
+    if unknown:
+        raise TypeError(
+            f"unknown keyword argument(s) {unknown}; expected FireConfig fields "
+            f"{sorted(CONFIG_FIELDS)}, config=FireConfig(...) or render_mode"
+        )
+    if config is not None:
+        if not isinstance(config, FireConfig):
+            raise TypeError(f"config must be a FireConfig, got {type(config).__name__}")
+        if kwargs:
+            raise ValueError(
+                f"pass either config=FireConfig(...) or FireConfig field keywords, not both "
+                f"(got config and {sorted(kwargs)})"
+            )
+        return config
+    if isinstance(kwargs.get("start_radii"), (list, np.ndarray)):
+        kwargs["start_radii"] = tuple(
+            int(r) if isinstance(r, np.integer) else r for r in kwargs["start_radii"]
+        )
+    return FireConfig(**kwargs)
+
+
+def as_action(a: Any, who: str) -> int:
+    """``a`` as an int in 0..3, or ``ValueError`` naming ``who`` and the value.
+
+    Accepts Python ints, NumPy integer scalars and 0-d integer arrays; rejects bools,
+    floats (even integral ones) and everything else.
+    """
+    if type(a) is not int:
+        if isinstance(a, (int, np.integer)) and not isinstance(a, bool):
+            a = int(a)  # NumPy integer scalars, int subclasses such as IntEnum
+        elif isinstance(a, np.ndarray) and a.shape == () and a.dtype.kind in "iu":
+            a = int(a)
+        else:
+            raise ValueError(
+                f"action for {who} must be an integer in 0..3 (N, S, E, W), got {a!r} "
+                f"({type(a).__name__})"
+            )
+    if a < 0 or a >= N_ACTIONS:
+        raise ValueError(f"action for {who} must be in 0..3 (N, S, E, W), got {a}")
+    return a
+
+
+def as_seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def as_cell(value: Any, who: str, grid_size: int) -> tuple[int, int]:
+    """``value`` as an on-grid ``(x, y)``, or ``ValueError`` naming ``who``."""
+    arr = np.asarray(value)
+    if arr.shape != (2,) or arr.dtype.kind not in "iu":
+        raise ValueError(f"start for {who} must be an (x, y) pair of integers, got {value!r}")
+    x, y = int(arr[0]), int(arr[1])
+    if not (0 <= x < grid_size and 0 <= y < grid_size):
+        raise ValueError(
+            f"start for {who} must lie on the {grid_size}x{grid_size} grid "
+            f"(0..{grid_size - 1}), got {(x, y)}"
+        )
+    return x, y
+
+
+def check_render_mode(render_mode: str | None, modes) -> str | None:
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be None or one of {list(modes)}, got {render_mode!r}")
+    return render_mode
+
+
+# --------------------------------------------------------------------------------------
+# the environment
+# --------------------------------------------------------------------------------------
+class ForestFireParallelEnv(ParallelEnv):
+    """PettingZoo ``ParallelEnv`` over a ``FireCore(config, num_envs=1)``; see the module docstring."""
+
+    metadata = {
+        "name": "forest_fire_v0",
+        "render_modes": ["human", "rgb_array", "ansi"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: FireConfig | None = None, render_mode: str | None = None,
+                 **kwargs: Any):
+        cfg = build_config(config, **kwargs)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.config = cfg
+        self._core = FireCore(cfg, num_envs=1)
+        N, K, C = cfg.grid_size, cfg.n_bulldozers, cfg.n_planes
+        self.possible_agents = [f"bulldozer_{k}" for k in range(K)]
+        self.agent_name_mapping = {a: k for k, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self._observation_spaces = {a: Box(0, 1, (C, N, N), np.int8) for a in self.possible_agents}
+        self._action_spaces = {a: Discrete(N_ACTIONS) for a in self.possible_agents}
+        self.state_space = Box(0, 1, (3, N, N), np.int8)
+        self._actions = np.zeros((1, K), np.int64)
+        self._live: dict[str, int] = {}
+        self._has_reset = False
+        self._renderer: _render.HumanRenderer | None = None
+
+    # -- spaces ---------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> Box:
+        try:
+            return self._observation_spaces[agent]
+        except (KeyError, TypeError):
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}") from None
+
+    def action_space(self, agent: str) -> Discrete:
+        try:
+            return self._action_spaces[agent]
+        except (KeyError, TypeError):
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}") from None
+
+    # -- properties -----------------------------------------------------------------------
+    @property
+    def core(self) -> FireCore:
+        """The underlying one-environment :class:`FireCore` (read it, do not step it)."""
+        return self._core
+
+    @property
+    def max_cycles(self) -> int | None:
+        return self.config.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int | None) -> None:
+        """Change the step limit (validated by FireConfig); takes effect on the next step."""
+        self.config = self.config.replace(max_cycles=value)
+        self._core.config = self.config
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.agents)
+
+    @property
+    def max_num_agents(self) -> int:
+        return len(self.possible_agents)
+
+    # -- API ------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        core = self._core
+        starts = None
+        if options is not None:
+            if not isinstance(options, Mapping):
+                raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+            if "start" in options and "starts" not in options:
+                raise ValueError(
+                    "options: the PettingZoo env takes 'starts': {agent: (x, y)} "
+                    "(the Gymnasium env takes 'start')"
+                )
+            if options.get("starts") is not None:
+                starts = self._parse_starts(options["starts"])
+        if seed is not None:
+            core.seed(as_seed(seed))
+        core.reset(starts=starts)
+        self._has_reset = True
+        self.agents = self.possible_agents[:]
+        self._live = dict(self.agent_name_mapping)
+        observations, infos = self._observe(self.agents, None)
+        if self.render_mode == "human":
+            self.render()
+        return observations, infos
+
+    def _parse_starts(self, starts: Any) -> np.ndarray:
+        if not isinstance(starts, Mapping):
+            raise ValueError(
+                f"options['starts'] must be a dict {{agent: (x, y)}}, got {type(starts).__name__}"
+            )
+        unknown = [a for a in starts if a not in self.agent_name_mapping]
+        if unknown:
+            raise ValueError(
+                f"options['starts']: unknown agent(s) {unknown}; agents are {self.possible_agents}"
+            )
+        missing = [a for a in self.possible_agents if a not in starts]
+        if missing:
+            raise ValueError(f"options['starts']: no start for agent(s) {missing} (give every agent)")
+        arr = np.zeros((1, len(self.possible_agents), 2), np.int64)
+        N = self.config.grid_size
+        for a, k in self.agent_name_mapping.items():
+            arr[0, k] = as_cell(starts[a], a, N)
+        return arr
+
+    def step(self, actions: dict[str, Any]):
+        agents = self.agents
+        if not agents:
+            if not self._has_reset:
+                raise RuntimeError("call reset() before step()")
+            if actions:
+                raise ValueError(
+                    f"the episode is over (agents == []); got actions for {sorted(map(str, actions))}; "
+                    "call reset()"
+                )
+            return {}, {}, {}, {}, {}
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        live = self._live
+        buf = self._actions
+        for agent, a in actions.items():
+            k = live.get(agent)
+            if k is None:
+                raise ValueError(self._not_live(agent))
+            if type(a) is not int or a < 0 or a >= N_ACTIONS:
+                a = as_action(a, agent)
+            buf[0, k] = a
+        if len(actions) != len(agents):
+            missing = [a for a in agents if a not in actions]
+            raise ValueError(f"missing action for live bulldozer(s) {missing}")
+
+        res = self._core.step(buf)
+        term = bool(res.terminated[0])
+        trunc = bool(res.truncated[0])
+        died = res.died[0].tolist()
+        rew = res.rewards[0].tolist()
+        observations, infos = self._observe(agents, died)
+        rewards, terminations, truncations = {}, {}, {}
+        idx = self.agent_name_mapping
+        survivors = []
+        for a in agents:
+            k = idx[a]
+            rewards[a] = rew[k]
+            d = died[k]
+            terminations[a] = d or term
+            truncations[a] = trunc and not d
+            if not (d or term or trunc):
+                survivors.append(a)
+        if len(survivors) != len(agents):
+            self.agents = survivors
+            self._live = {a: idx[a] for a in survivors}
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _not_live(self, agent: Any) -> str:
+        if agent in self.agent_name_mapping:
+            return f"agent {agent!r} is not live (it died or the episode ended); live agents are {self.agents}"
+        return f"unknown agent {agent!r}; agents are {self.possible_agents}"
+
+    def _observe(self, agents: list[str], died: list[bool] | None):
+        """Observations and infos for ``agents`` from fresh core arrays (never reused)."""
+        core = self._core
+        obs = core.observe()[0]          # (K, C, N, N), a new array every call
+        masks = core.action_masks()[0]   # (K, 4), a new array every call
+        contained = bool(core.contained[0])
+        n_burning = int(core.n_burning[0])
+        p = float(core.undamaged_fraction[0])
+        idx = self.agent_name_mapping
+        observations, infos = {}, {}
+        for a in agents:
+            k = idx[a]
+            observations[a] = obs[k]
+            infos[a] = {
+                "action_mask": masks[k],
+                "contained": contained,
+                "n_burning": n_burning,
+                "undamaged_fraction": p,
+                "died": False if died is None else died[k],
+            }
+        return observations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state ``(3, N, N)`` int8: all living bulldozers, burning, dug (as plane 2)."""
+        obs = self._core.observe()[0]
+        st = np.empty(self.state_space.shape, np.int8)
+        np.max(obs[:, 0], axis=0, out=st[0])
+        st[1:] = obs[0, 1:3]
+        return st
+
+    def render(self):
+        mode = self.render_mode
+        if mode is None:
+            gymnasium.logger.warn(
+                "You are calling render method without specifying any render mode "
+                "(e.g. forest_fire_v0.parallel_env(render_mode='rgb_array'))."
+            )
+            return None
+        if mode == "rgb_array":
+            return _render.rgb_array(self._core, 0)
+        if mode == "ansi":
+            return _render.ansi(self._core, 0)
+        if self._renderer is None:
+            self._renderer = _render.HumanRenderer(fps=self.metadata["render_fps"],
+                                                   caption=self.metadata["name"])
+        self._renderer.render(self._core, 0)
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __str__(self) -> str:
+        return self.metadata["name"]
+
+
+# --------------------------------------------------------------------------------------
+# PettingZoo constructors
+# --------------------------------------------------------------------------------------
+def parallel_env(**kwargs: Any) -> ForestFireParallelEnv:
+    """The parallel environment (see the module docstring for the keywords)."""
+    return ForestFireParallelEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any):
+    """The AEC environment: ``parallel_to_aec(parallel_env(**kwargs))``."""
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+def env(**kwargs: Any):
+    """The AEC environment with PettingZoo's standard wrappers.
+
+    ``AssertOutOfBoundsWrapper`` rejects an action outside ``Discrete(4)`` with an
+    ``AssertionError`` on the offending agent's turn; ``OrderEnforcingWrapper`` requires
+    ``reset()`` before ``step()``.
+    """
+    e = raw_env(**kwargs)
+    e = wrappers.AssertOutOfBoundsWrapper(e)
+    e = wrappers.OrderEnforcingWrapper(e)
+    return e
