@@ -18,6 +18,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demos": ("baselines.demos", "generate demonstration episodes to a .npz file"),
     "train": ("baselines.train", "train one of the four value-based learners over several seeds"),
     "evaluate": ("baselines.evaluate", "evaluate the greedy policy of a training checkpoint"),
+    "reproduce": ("baselines.experiments", "run the paper's experiment grid (resumable)"),
+    "report": ("baselines.report", "tables and figures of a reproduce folder, beside the paper's"),
 }
 
 

@@ -1,0 +1,297 @@
+"""``ffire reproduce``: the paper's experiment grid, resumable (SPEC §3 protocol).
+
+A *setting* is (grid size, demonstration episodes, algorithm); each is one
+``ffire train`` run of ``--seeds`` stacked seeds in ``OUT/settings/<name>/``. The grid
+defaults to the paper's: 4 algorithms x {0, 100, 1000} demonstrations x {10, 14}, 10
+seeds x 10,000 episodes, plus the scripted baseline on each grid size.
+
+Resuming: started again with the same arguments, finished settings (those with a
+``summary``) are skipped, an unfinished one continues from its checkpoint, and the
+results are the same as an uninterrupted run's (``ffire train --resume`` guarantees it).
+Different arguments for a setting that already exists are refused.
+
+Execution: ``--backend local`` runs ``--jobs`` settings at once in separate processes,
+each one torch thread and one process per setting (on the 2-core machine, two settings
+of 10 stacked seeds each keep both cores busy with the least overhead). ``--backend
+ray`` submits each setting as a Ray task (1 CPU) to a running cluster
+(``--ray-address``, default ``auto``); the file layout is the same, so ``OUT`` must be
+a folder every node can write (a shared file system).
+
+Compact results, meant to be committed: ``OUT/results/<name>.json`` for every setting
+(per-seed means of the last episodes, rates, downsampled curves, wall time) and
+``OUT/results/baseline_N<n>.json``. ``ffire report OUT`` turns them into tables and
+figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from baselines.rollout import positive_int
+
+ALGOS = ("q", "sarsa", "dueling-q", "dueling-sarsa")
+RESULTS = "results"
+SETTINGS = "settings"
+CURVE_POINTS = 200  # points per seed in the stored learning curves
+GRID_FORMAT = "ffire-reproduce-grid"
+
+
+@dataclass(frozen=True)
+class Setting:
+    grid_size: int
+    demos: int
+    algo: str
+
+    @property
+    def name(self) -> str:
+        return f"N{self.grid_size}_d{self.demos}_{self.algo}"
+
+
+def grid(grid_sizes, demos, algos) -> list[Setting]:
+    """Every setting, cheapest first (10 x 10 before 14 x 14)."""
+    return [Setting(n, d, a) for n in grid_sizes for d in demos for a in algos]
+
+
+def setting_config(setting: Setting, seeds: int, episodes: int,
+                   checkpoint_every: int = 500) -> dict:
+    """The ``ffire train`` run config of one setting (paper preset, implementation options)."""
+    from baselines.learner import LearnerConfig
+    from baselines.train import run_config
+    from ffire_marl.config import FireConfig
+
+    demos = (dict(source="generated", episodes=setting.demos, seeding="per run")
+             if setting.demos > 0 else dict(source="none", episodes=0))
+    return run_config(FireConfig(grid_size=setting.grid_size), LearnerConfig.for_algo(setting.algo),
+                      list(range(seeds)), episodes, demos, checkpoint_every=checkpoint_every,
+                      threads=1, workers=1, command=None)
+
+
+# --------------------------------------------------------------------------------------
+# summaries (what the report reads)
+# --------------------------------------------------------------------------------------
+def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarray,
+                       died: np.ndarray, contained: np.ndarray, episodes: int,
+                       last: int = 2500) -> dict:
+    """Per-seed means of the last ``last`` episodes and downsampled curves."""
+    last = min(last, episodes)
+    block = max(1, episodes // CURVE_POINTS)
+    out = dict(last=last, curve_block=block, seeds=[], final_mean=[], final_death_rate=[],
+               final_containment_rate=[], curve=[])
+    for s in np.unique(seeds):
+        sel = seeds == s
+        order = np.argsort(episode[sel], kind="stable")
+        r, d, c = returns[sel][order], died[sel][order], contained[sel][order]
+        if len(r) != episodes:
+            raise ValueError(f"seed {int(s)} has {len(r)} episodes, expected {episodes}")
+        out["seeds"].append(int(s))
+        out["final_mean"].append(float(r[-last:].mean()))
+        out["final_death_rate"].append(float(d[-last:].mean()))
+        out["final_containment_rate"].append(float(c[-last:].mean()))
+        n_blocks = episodes // block
+        out["curve"].append([round(float(x), 2) for x in r[: n_blocks * block].reshape(n_blocks, block).mean(1)])
+    return out
+
+
+def summarize_run_dir(run_dir: Path, cfg: dict, last: int) -> dict:
+    # columns: seed,episode,return,length,died,contained (see baselines.train)
+    d = np.loadtxt(run_dir / "episodes.csv", delimiter=",", skiprows=1, ndmin=2)
+    out = summarize_episodes(d[:, 0].astype(int), d[:, 1].astype(int), d[:, 2],
+                             d[:, 4].astype(bool), d[:, 5].astype(bool), cfg["episodes"], last)
+    return dict(out, env_steps=int(d[:, 3].sum()))
+
+
+def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
+    """Train one setting (resuming it if it was started) and write its compact result."""
+    import torch
+
+    from baselines.train import CONFIG, _write_json_atomic, config_diff, identity, train_run
+
+    torch.set_num_threads(1)
+    root = Path(root)
+    run_dir = root / SETTINGS / setting.name
+    result_path = root / RESULTS / f"{setting.name}.json"
+    if result_path.exists():
+        return json.loads(result_path.read_text())
+    resume = (run_dir / CONFIG).exists()
+    if resume:
+        saved = json.loads((run_dir / CONFIG).read_text())
+        diff = config_diff(identity(saved), identity(cfg))
+        if diff:
+            raise ValueError(f"{run_dir} holds a run with other options: " + "; ".join(diff))
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _write_json_atomic(run_dir / CONFIG, cfg)
+    stats = train_run(run_dir, cfg, resume=resume, progress=False)
+    summary = summarize_run_dir(run_dir, cfg, last)
+    result = dict(kind="learner", setting=setting.name, grid_size=setting.grid_size,
+                  demos=setting.demos, algo=setting.algo, episodes=cfg["episodes"],
+                  fire_config=cfg["fire_config"], learner=cfg["learner"],
+                  wall_s=float(stats["elapsed_s"]), **summary)
+    result_path.parent.mkdir(parents=True, exist_ok=True)
+    _write_json_atomic(result_path, result)
+    return result
+
+
+def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, last: int) -> dict:
+    """The scripted baseline under the learners' protocol: ``seeds`` runs of ``episodes``."""
+    from baselines.baseline import run_baseline
+    from baselines.train import _write_json_atomic
+    from ffire_marl.config import FireConfig
+
+    path = Path(root) / RESULTS / f"baseline_N{grid_size}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    config = FireConfig(grid_size=grid_size)
+    t0 = time.perf_counter()
+    parts = []
+    for s in range(seeds):
+        log = run_baseline(config, episodes, seed=s)
+        n = len(log.returns)
+        parts.append((np.full(n, s), np.arange(n), log.returns, log.died, log.contained))
+    cols = [np.concatenate(c) for c in zip(*parts)]
+    result = dict(kind="baseline", setting=f"baseline_N{grid_size}", grid_size=grid_size,
+                  episodes=episodes, fire_config=config.to_dict(),
+                  wall_s=time.perf_counter() - t0, **summarize_episodes(*cols, episodes, last))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _write_json_atomic(path, result)
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# running the grid
+# --------------------------------------------------------------------------------------
+def _episodes_done(root: Path, setting: Setting) -> int:
+    path = root / SETTINGS / setting.name / "episodes.csv"
+    try:
+        with open(path, "rb") as f:
+            return max(0, sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) - 1)
+    except OSError:
+        return 0
+
+
+def _check_grid_file(root: Path, spec: dict) -> None:
+    path = root / "grid.json"
+    if path.exists():
+        saved = json.loads(path.read_text())
+        same = {k: saved.get(k) for k in ("seeds", "episodes", "last")}
+        want = {k: spec[k] for k in ("seeds", "episodes", "last")}
+        if same != want:
+            raise ValueError(f"{root} holds a grid run with {same}, not {want}; use another --out")
+        spec = dict(saved, settings=sorted(set(saved["settings"]) | set(spec["settings"])),
+                    started=saved.get("started"))
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name("grid.json.tmp")
+    tmp.write_text(json.dumps(spec, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int, last: int = 2500,
+              backend: str = "local", jobs: int = 2, ray_address: str | None = "auto",
+              progress: bool = True) -> list[dict]:
+    """Run every setting not yet finished under ``root``; returns their results."""
+    from tqdm import tqdm
+
+    root = Path(root)
+    spec = dict(format=GRID_FORMAT, seeds=seeds, episodes=episodes, last=last,
+                settings=[s.name for s in settings], started=time.time())
+    _check_grid_file(root, spec)
+    t0 = time.perf_counter()
+    for n in sorted({s.grid_size for s in settings}):
+        run_baseline_setting(root, n, seeds, episodes, last)
+    todo = [s for s in settings if not (root / RESULTS / f"{s.name}.json").exists()]
+    configs = {s: setting_config(s, seeds, episodes) for s in todo}
+    results: dict[str, dict] = {}
+    total = len(todo) * seeds * episodes
+    bar = tqdm(total=total, disable=not progress, unit="ep", dynamic_ncols=True,
+               desc=f"{len(settings) - len(todo)}/{len(settings)} settings done")
+    if backend == "ray":
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=ray_address)
+        remote = ray.remote(num_cpus=1)(run_setting)
+        pending = {remote.remote(str(root), s, configs[s], last): s for s in todo}
+
+        def wait(timeout):
+            ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=timeout)
+            return [(pending.pop(r), r) for r in ready]
+
+        def get(ref):
+            return ray.get(ref)
+    else:
+        ctx = multiprocessing.get_context("spawn")  # torch and numba do not like fork
+        pool = cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx)
+        pending = {pool.submit(run_setting, str(root), s, configs[s], last): s for s in todo}
+
+        def wait(timeout):
+            done, _ = cf.wait(list(pending), timeout=timeout, return_when=cf.FIRST_COMPLETED)
+            return [(pending.pop(f), f) for f in done]
+
+        def get(fut):
+            return fut.result()
+    try:
+        while pending:
+            for s, handle in wait(timeout=2.0):
+                results[s.name] = get(handle)
+            finished = len(settings) - len(todo) + len(results)
+            running = [s for s in todo if s.name not in results]
+            bar.set_description(f"{finished}/{len(settings)} settings done")
+            done_eps = len(results) * seeds * episodes + sum(_episodes_done(root, s) for s in running)
+            bar.update(max(0, done_eps - bar.n))
+            bar.set_postfix_str(", ".join(s.name for s in running[:max(1, jobs)]))
+    finally:
+        bar.close()
+        if backend != "ray":
+            pool.shutdown(wait=True, cancel_futures=True)
+    wall = time.perf_counter() - t0
+    grid_path = root / "grid.json"
+    g = json.loads(grid_path.read_text())
+    g["wall_s_sessions"] = g.get("wall_s_sessions", []) + [round(wall, 1)]
+    grid_path.write_text(json.dumps(g, indent=2) + "\n")
+    return [json.loads((root / RESULTS / f"{s.name}.json").read_text()) for s in settings]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder of the grid run")
+    parser.add_argument("--grid-sizes", type=positive_int, nargs="+", default=[10, 14])
+    parser.add_argument("--demos", type=int, nargs="+", default=[0, 100, 1000],
+                        help="demonstration episodes per run (default 0 100 1000)")
+    parser.add_argument("--algos", nargs="+", choices=ALGOS, default=list(ALGOS))
+    parser.add_argument("--seeds", type=positive_int, default=10, help="runs per setting (default 10)")
+    parser.add_argument("--episodes", type=positive_int, default=10000, help="episodes per run")
+    parser.add_argument("--last", type=positive_int, default=2500,
+                        help="episodes at the end of each run that the tables average (default 2500)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                        help="local backend: settings trained at once (default: CPU count)")
+    parser.add_argument("--ray-address", default="auto", help="ray backend: cluster address")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def main(args: argparse.Namespace) -> int:
+    if any(d < 0 for d in args.demos):
+        print("ffire reproduce: error: --demos must be >= 0", file=sys.stderr)
+        return 2
+    settings = grid(args.grid_sizes, args.demos, args.algos)
+    try:
+        results = reproduce(Path(args.out), settings, seeds=args.seeds, episodes=args.episodes,
+                            last=args.last, backend=args.backend, jobs=args.jobs,
+                            ray_address=args.ray_address, progress=not args.no_progress)
+    except ValueError as e:
+        print(f"ffire reproduce: error: {e}", file=sys.stderr)
+        return 2
+    for r in results:
+        m = np.asarray(r["final_mean"])
+        print(f"{r['setting']:<24} mean of last {r['last']}: {m.mean():8.1f} (sd {m.std(ddof=1) if len(m) > 1 else 0:.1f})")
+    print(f"results in {Path(args.out) / RESULTS}; tables and figures: ffire report {args.out}")
+    return 0

@@ -1,0 +1,282 @@
+"""``ffire report``: Tables II-VII and Fig. 4 of the paper from a ``ffire reproduce`` folder.
+
+Reads only the compact results (``DIR/results/*.json``), so a committed results folder
+is enough to rebuild the report. Writes ``reproduction.md`` and ``figures/fig4.png``
+into ``--docs`` (default ``docs/``), and copies the compact results to
+``docs/results/`` so they can be committed with the report.
+
+Statistics per setting: each seed's mean return over the last ``last`` episodes (2500
+in the paper); over seeds their mean, standard deviation, best seed and a 95 %
+Student-t confidence interval of the mean. The paper's published mean gets a mark where
+it falls outside that interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+ALGO_LABELS = {"q": "Q-Network", "sarsa": "SARSA", "dueling-q": "Dueling Q-Network",
+               "dueling-sarsa": "Dueling SARSA"}
+TABLE_NUMBERS = {(10, 0): "II", (10, 100): "III", (10, 1000): "IV",
+                 (14, 0): "V", (14, 100): "VI", (14, 1000): "VII"}
+# The paper's Tables II-VII: mean of the last 2500 episodes over 10 runs (SPEC §3).
+PAPER_MEANS = {
+    (10, 0): {"q": 221, "sarsa": 132, "dueling-q": 956, "dueling-sarsa": 241},
+    (10, 100): {"q": 878, "sarsa": 776, "dueling-q": 521, "dueling-sarsa": 1031},
+    (10, 1000): {"q": 907, "sarsa": 1607, "dueling-q": 1369, "dueling-sarsa": 1745},
+    (14, 0): {"q": -550, "sarsa": -398, "dueling-q": -40, "dueling-sarsa": -455},
+    (14, 100): {"q": 652, "sarsa": 670, "dueling-q": 667, "dueling-sarsa": 836},
+    (14, 1000): {"q": -459, "sarsa": 1057, "dueling-q": 522, "dueling-sarsa": 1713},
+}
+PAPER_BASELINE = {10: 1129, 14: 1152}
+NOTES = "reproduction_notes.md"  # hand-written investigation, included when present
+
+
+def seed_stats(final_means) -> dict:
+    m = np.asarray(final_means, dtype=np.float64)
+    n = len(m)
+    sd = float(m.std(ddof=1)) if n > 1 else float("nan")
+    half = float(stats.t.ppf(0.975, n - 1) * sd / np.sqrt(n)) if n > 1 else float("nan")
+    return dict(n=n, mean=float(m.mean()), sd=sd, best=float(m.max()),
+                ci_low=float(m.mean() - half), ci_high=float(m.mean() + half))
+
+
+def load_results(root: Path) -> dict[str, dict]:
+    folder = root / "results" if (root / "results").is_dir() else root
+    out = {}
+    for p in sorted(folder.glob("*.json")):
+        try:
+            r = json.loads(p.read_text())
+        except ValueError as e:
+            raise ValueError(f"{p}: not a result file ({e})") from None
+        if r.get("kind") in ("learner", "baseline"):
+            out[r["setting"]] = r
+    if not out:
+        raise ValueError(f"no result files in {folder} (run `ffire reproduce --out {root}` first)")
+    return out
+
+
+def _fmt(x: float) -> str:
+    return "–" if x != x else f"{x:.0f}"
+
+
+def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
+    """One paper table as Markdown; also the settings whose paper mean is outside our CI."""
+    rows = ["| Algorithm | ours: mean | sd | best run | 95 % CI | paper | paper in CI |",
+            "|---|---|---|---|---|---|---|"]
+    outside = []
+    base = results.get(f"baseline_N{n}")
+    if base:
+        s = seed_stats(base["final_mean"])
+        p = PAPER_BASELINE[n]
+        inside = s["ci_low"] <= p <= s["ci_high"]
+        rows.append(f"| Baseline | {s['mean']:.1f} | {_fmt(s['sd'])} | {s['best']:.0f} | "
+                    f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | {'yes' if inside else '**no**'} |")
+    for algo, label in ALGO_LABELS.items():
+        r = results.get(f"N{n}_d{demos}_{algo}")
+        p = PAPER_MEANS[(n, demos)][algo]
+        if r is None:
+            rows.append(f"| {label} | not run | | | | {p} | |")
+            continue
+        s = seed_stats(r["final_mean"])
+        inside = s["ci_low"] <= p <= s["ci_high"]
+        if not inside:
+            outside.append(r["setting"])
+        rows.append(f"| {label} | {s['mean']:.0f} | {_fmt(s['sd'])} | {s['best']:.0f} | "
+                    f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | {'yes' if inside else '**no**'} |")
+    return "\n".join(rows), outside
+
+
+def headline_claims(results: dict) -> list[str]:
+    """The paper's three headline claims, each checked on our numbers (or 'not run')."""
+    def mean(name):
+        r = results.get(name)
+        return seed_stats(r["final_mean"]) if r else None
+
+    lines = []
+    for n in (10, 14):
+        ds, base = mean(f"N{n}_d1000_dueling-sarsa"), mean(f"baseline_N{n}")
+        if ds and base:
+            verdict = "holds" if ds["ci_low"] > base["mean"] else (
+                "holds on the mean only" if ds["mean"] > base["mean"] else "does **not** hold")
+            lines.append(f"- Dueling-SARSA with 1000 demonstrations beats the baseline on {n}×{n}: "
+                         f"{ds['mean']:.0f} [{ds['ci_low']:.0f}, {ds['ci_high']:.0f}] vs "
+                         f"{base['mean']:.0f} — {verdict}.")
+        else:
+            lines.append(f"- Dueling-SARSA with 1000 demonstrations vs baseline on {n}×{n}: not run.")
+    for n in (10, 14):
+        pairs = [("sarsa", "q"), ("dueling-sarsa", "dueling-q")]
+        got = [(on, off, mean(f"N{n}_d1000_{on}"), mean(f"N{n}_d1000_{off}")) for on, off in pairs]
+        if all(a and b for *_, a, b in got):
+            parts = [f"{ALGO_LABELS[on]} {a['mean']:.0f} vs {ALGO_LABELS[off]} {b['mean']:.0f}"
+                     for on, off, a, b in got]
+            ok = all(a["mean"] > b["mean"] for *_, a, b in got)
+            lines.append(f"- With 1000 demonstrations the on-policy learners beat the off-policy "
+                         f"ones on {n}×{n}: {'; '.join(parts)} — {'holds' if ok else 'does **not** hold'}.")
+        else:
+            lines.append(f"- On- vs off-policy with 1000 demonstrations on {n}×{n}: not run.")
+    zero = [(a, mean(f"N14_d0_{a}")) for a in ALGO_LABELS]
+    if all(s for _, s in zero):
+        ok = all(s["mean"] < 0 for _, s in zero)
+        parts = ", ".join(f"{ALGO_LABELS[a]} {s['mean']:.0f}" for a, s in zero)
+        lines.append(f"- Without demonstrations every learner is negative on 14×14: {parts} — "
+                     f"{'holds' if ok else 'does **not** hold'}.")
+    else:
+        lines.append("- Without demonstrations on 14×14: not run.")
+    return lines
+
+
+def figure(results: dict, path: Path, smooth: int = 2) -> None:
+    """Fig. 4: 2 rows (grid sizes) x 3 columns (demonstrations), mean ± sd over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True)
+    for i, n in enumerate((10, 14)):
+        base = results.get(f"baseline_N{n}")
+        for j, demos in enumerate((0, 100, 1000)):
+            ax = axes[i, j]
+            for algo, label in ALGO_LABELS.items():
+                r = results.get(f"N{n}_d{demos}_{algo}")
+                if r is None:
+                    continue
+                c = np.asarray(r["curve"], dtype=np.float64)  # (seeds, blocks) block means
+                if smooth > 1:  # moving average over blocks, as the paper smoothed episodes
+                    k = np.ones(smooth) / smooth
+                    c = np.stack([np.convolve(row, k, mode="valid") for row in c])
+                x = (np.arange(c.shape[1]) + smooth / 2) * r["curve_block"]
+                mu, sd = c.mean(0), c.std(0)
+                ax.plot(x, mu, label=label, lw=1.2)
+                ax.fill_between(x, mu - sd, mu + sd, alpha=0.2)
+            if base:
+                ax.axhline(np.mean(base["final_mean"]), color="k", ls="--", lw=1, label="Baseline")
+            ax.set_title(f"{n}×{n}, {demos} demonstration episodes")
+            ax.set_ylim(-1200, 2000)
+            ax.grid(alpha=0.3)
+            if i == 1:
+                ax.set_xlabel("episode")
+            if j == 0:
+                ax.set_ylabel("return")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=5)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def options_used(results: dict) -> list[str]:
+    from baselines.learner import LearnerConfig
+    from ffire_marl.config import FireConfig
+
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    lines = []
+    fire_defaults = {k: v for k, v in FireConfig().to_dict().items() if k != "grid_size"}
+    learn_defaults = LearnerConfig().to_dict()
+    for key in ("target_rule", "head"):
+        learn_defaults.pop(key)
+    changed = set()
+    for r in learners:
+        for k, v in r["fire_config"].items():
+            if k in fire_defaults and fire_defaults[k] != v:
+                changed.add(f"simulator `{k}={v!r}`")
+        for k, v in r["learner"].items():
+            if k in learn_defaults and learn_defaults[k] != v:
+                changed.add(f"learner `{k}={v!r}`")
+    lines.append("Every setting uses the paper preset with the implementation's behaviour "
+                 "for each SPEC difference" + (", except: " + ", ".join(sorted(changed)) if changed else "") + ":")
+    lines.append("one reward per step by priority (`reward_mode=\"priority\"`), dug plane with "
+                 "1 = dug (`invert_dug_plane=False`), target network refreshed every 20 "
+                 "environment *steps*, the full 4-vector Keras-style target (`target_mode=\"full\"`), "
+                 "ε = 0.01 + 0.99·exp(−0.005·episode), an unbounded replay buffer once "
+                 "demonstrations are loaded, each run generating its own demonstrations.")
+    return lines
+
+
+def write_report(root: Path, docs: Path) -> Path:
+    results = load_results(root)
+    docs.mkdir(parents=True, exist_ok=True)
+    copy_dir = docs / "results"
+    src_dir = root / "results" if (root / "results").is_dir() else root
+    if copy_dir.resolve() != src_dir.resolve():
+        copy_dir.mkdir(exist_ok=True)
+        for name in results:
+            shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
+    figure(results, docs / "figures" / "fig4.png")
+    any_r = next(iter(results.values()))
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    seeds = sorted({len(r["final_mean"]) for r in learners}) or [len(any_r["final_mean"])]
+    episodes = sorted({r["episodes"] for r in results.values()})
+    wall = sum(r.get("wall_s", 0.0) for r in learners)
+    lines = [
+        "# Reproduction of Hammond et al.: Tables II–VII and Fig. 4",
+        "",
+        f"Generated by `ffire report` from `{root}` ({len(learners)} learner settings; "
+        f"seeds per setting {seeds}; episodes per run {episodes}; each number is a seed's "
+        f"mean return over its last {any_r['last']} episodes, then mean / sd / best / 95 % "
+        f"Student-t CI over seeds). Reproduce with `ffire reproduce --out {root}` then "
+        f"`ffire report {root}`.",
+        "",
+        "## Options",
+        "",
+        *options_used(results),
+        "",
+        "## Headline claims",
+        "",
+        *headline_claims(results),
+        "",
+    ]
+    all_outside = []
+    for (n, demos), num in TABLE_NUMBERS.items():
+        md, outside = table(results, n, demos)
+        all_outside += outside
+        lines += [f"## Table {num}: {n}×{n}, {demos} demonstration episodes", "", md, ""]
+    lines += ["## Fig. 4", "",
+              "Mean ± sd over seeds of 50-episode means, smoothed over 100 episodes; the dashed "
+              "line is the baseline. ![Fig. 4](figures/fig4.png)", ""]
+    lines += ["## Where the paper's mean falls outside our 95 % interval", ""]
+    if all_outside:
+        lines.append("Settings: " + ", ".join(f"`{s}`" for s in all_outside) + ".")
+    else:
+        lines.append("None of the settings run.")
+    notes = docs / NOTES
+    if notes.exists():
+        lines += ["", f"The investigation is in [{NOTES}]({NOTES})."]
+    lines += ["", "## Cost", "",
+              f"Training wall time summed over the settings: {wall / 3600:.2f} h "
+              f"(each setting trains its seeds stacked in one process of one thread; "
+              f"`ffire reproduce` runs `--jobs` settings at once)."]
+    grid = root / "grid.json"
+    if grid.exists():
+        g = json.loads(grid.read_text())
+        if g.get("wall_s_sessions"):
+            lines.append(f"Wall time of the `ffire reproduce` invocations: "
+                         f"{sum(g['wall_s_sessions']) / 3600:.2f} h in {len(g['wall_s_sessions'])} session(s).")
+    out = docs / "reproduction.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dir", metavar="DIR", help="a `ffire reproduce` folder (or a results folder)")
+    parser.add_argument("--docs", default="docs", help="where reproduction.md and figures/ go")
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        out = write_report(Path(args.dir), Path(args.docs))
+    except ValueError as e:
+        print(f"ffire report: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {out} and {Path(args.docs) / 'figures' / 'fig4.png'}")
+    return 0

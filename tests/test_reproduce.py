@@ -1,0 +1,109 @@
+"""``ffire reproduce`` + ``ffire report`` on a CI-sized grid."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from baselines import cli
+from baselines.experiments import RESULTS, Setting, grid, reproduce, summarize_episodes
+from baselines.report import PAPER_MEANS, load_results, seed_stats, write_report
+
+TINY = dict(seeds=2, episodes=12, last=5)
+
+
+@pytest.fixture(scope="module")
+def tiny_grid(tmp_path_factory):
+    root = tmp_path_factory.mktemp("grid")
+    settings = grid([10], [0, 3], ["q", "dueling-sarsa"])
+    results = reproduce(root, settings, backend="local", jobs=2, progress=False, **TINY)
+    return root, settings, results
+
+
+def test_summary_takes_per_seed_means_of_the_last_episodes():
+    seeds = np.repeat([0, 1], 4)
+    episode = np.tile([3, 2, 1, 0], 2)  # out of order on purpose
+    returns = np.array([4.0, 3.0, 2.0, 1.0, 40.0, 30.0, 20.0, 10.0])
+    flags = np.zeros(8, bool)
+    s = summarize_episodes(seeds, episode, returns, flags, flags, episodes=4, last=2)
+    assert s["final_mean"] == [3.5, 35.0]  # episodes 2 and 3 of each seed
+    with pytest.raises(ValueError, match="seed 0 has 4 episodes, expected 5"):
+        summarize_episodes(seeds, episode, returns, flags, flags, episodes=5, last=2)
+
+
+def test_seed_stats_confidence_interval():
+    s = seed_stats([1.0, 2.0, 3.0])
+    assert s["mean"] == 2.0 and s["sd"] == 1.0 and s["best"] == 3.0
+    # t(0.975, 2) = 4.302653; half width = 4.302653 / sqrt(3)
+    assert s["ci_high"] - 2.0 == pytest.approx(4.302653 / np.sqrt(3), rel=1e-5)
+
+
+def test_grid_writes_one_result_per_setting_and_a_baseline(tiny_grid):
+    root, settings, results = tiny_grid
+    assert [r["setting"] for r in results] == [s.name for s in settings]
+    for r in results:
+        assert len(r["final_mean"]) == 2 and len(r["curve"]) == 2
+        rows = np.loadtxt(root / "settings" / r["setting"] / "episodes.csv", delimiter=",",
+                          skiprows=1)
+        assert rows.shape == (2 * 12, 6)
+        for seed, m in zip(r["seeds"], r["final_mean"]):  # consistent with the CSV
+            sel = rows[:, 0] == seed
+            mine = rows[sel][np.argsort(rows[sel, 1]), 2][-5:]
+            assert m == pytest.approx(mine.mean())
+    base = json.loads((root / RESULTS / "baseline_N10.json").read_text())
+    assert base["kind"] == "baseline" and len(base["final_mean"]) == 2
+
+
+def test_rerun_skips_finished_settings_and_refuses_other_options(tiny_grid):
+    root, settings, results = tiny_grid
+    before = {p.name: p.stat().st_mtime_ns for p in (root / RESULTS).glob("*.json")}
+    again = reproduce(root, settings, backend="local", jobs=1, progress=False, **TINY)
+    assert again == results
+    assert {p.name: p.stat().st_mtime_ns for p in (root / RESULTS).glob("*.json")} == before
+    with pytest.raises(ValueError, match="grid run"):
+        reproduce(root, settings, backend="local", progress=False, seeds=3, episodes=12, last=5)
+
+
+def test_killed_setting_resumes_to_the_same_result(tiny_grid, tmp_path):
+    root, settings, results = tiny_grid
+    # simulate a kill after the first setting: its compact result is gone, its run folder
+    # remains with a finished checkpoint -> the rerun rebuilds the identical result
+    name = settings[0].name
+    other = tmp_path / "copy"
+    import shutil
+
+    shutil.copytree(root, other)
+    (other / RESULTS / f"{name}.json").unlink()
+    again = reproduce(other, settings, backend="local", jobs=1, progress=False, **TINY)
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+    assert strip(again[0]) == strip(results[0])
+
+
+def test_report_has_every_table_the_paper_values_and_the_figure(tiny_grid, tmp_path):
+    root, settings, _ = tiny_grid
+    docs = tmp_path / "docs"
+    out = write_report(root, docs)
+    text = out.read_text()
+    for num in ("II", "III", "IV", "V", "VI", "VII"):
+        assert f"## Table {num}:" in text
+    # our value and the paper's stand side by side in the rows that were run
+    results = load_results(root)
+    q = seed_stats(results["N10_d0_q"]["final_mean"])
+    assert f"| Q-Network | {q['mean']:.0f} |" in text and f"| {PAPER_MEANS[(10, 0)]['q']} |" in text
+    assert "| Q-Network | not run |" in text  # 14x14 was not in the tiny grid
+    assert (docs / "figures" / "fig4.png").stat().st_size > 10_000
+    assert sorted(p.name for p in (docs / "results").glob("*.json")) == sorted(
+        f"{n}.json" for n in results)
+    # the report can be rebuilt from the copied compact results alone
+    assert write_report(docs / "results", tmp_path / "docs2").read_text().count("## Table") == 6
+
+
+def test_cli_report_on_an_empty_folder_is_a_clear_error(tmp_path, capsys):
+    assert cli.main(["report", str(tmp_path)]) == 2
+    assert "no result files" in capsys.readouterr().err
+
+
+def test_setting_names_are_stable():
+    assert Setting(14, 1000, "dueling-sarsa").name == "N14_d1000_dueling-sarsa"
