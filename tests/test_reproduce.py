@@ -107,3 +107,15 @@ def test_cli_report_on_an_empty_folder_is_a_clear_error(tmp_path, capsys):
 
 def test_setting_names_are_stable():
     assert Setting(14, 1000, "dueling-sarsa").name == "N14_d1000_dueling-sarsa"
+
+
+def test_ray_backend_writes_the_same_results_as_local(tiny_grid, tmp_path):
+    ray = pytest.importorskip("ray")
+    root, settings, results = tiny_grid
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        got = reproduce(tmp_path / "ray", settings[:2], backend="ray", progress=False, **TINY)
+    finally:
+        ray.shutdown()
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+    assert [strip(r) for r in got] == [strip(r) for r in results[:2]]
