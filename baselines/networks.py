@@ -1,0 +1,239 @@
+"""The two value networks of the paper (SPEC §3), stacked over R independent runs.
+
+* plain MLP: 3N² inputs -> 50 sigmoid units -> 4 linear outputs (Q-values);
+* dueling MLP: two *separate* 50-unit sigmoid streams from the input, a value stream
+  (-> 1) and an advantage stream (-> 4), merged as Q = V + (A - mean_a A).
+
+The R runs of one setting (the paper's 10 seeds) are one set of tensors with a leading
+run axis: all parameters of run r live in row r of a single flat ``(R, P)`` float32
+tensor, and the layer weights are *views* of it (``W1`` is ``(R, in, hidden)`` and so
+on). The forward pass is one ``torch.baddbmm`` per layer over all runs; the backward
+pass is written by hand (no autograd: this two-layer net's gradient is a handful of
+batched matrix products, and it writes straight into the flat gradient tensor that the
+fused optimizer reads). ``tests/test_networks.py`` checks it against autograd.
+
+Weights are Glorot-uniform and biases zero, as Keras initialised ``Dense`` layers; each
+run draws its weights from its own ``torch.Generator``, so run r's initial network does
+not depend on which other runs share the stack.
+
+Layout of one run's P parameters (plain): ``W1 (in, H) | b1 (H) | W2 (H, A) | b2 (A)``.
+Dueling: ``W1 (in, 2H) | b1 (2H) | Wv (H, 1) | bv (1) | Wa (H, A) | ba (A)``, where the
+first H hidden units are the value stream and the last H the advantage stream (two
+separate layers stored side by side: they share no weight, so this is exactly two
+streams, computed in one matrix product).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+N_ACTIONS = 4
+
+
+@dataclass
+class ForwardCache:
+    """What :meth:`StackedMLP.backward` needs from a forward pass."""
+
+    x: torch.Tensor  # (R, B, in) input
+    h: torch.Tensor  # (R, B, hidden_total) sigmoid activations
+
+
+class StackedMLP:
+    """Shapes and maths of R stacked two-layer MLPs; the parameters live outside.
+
+    The object holds no parameters itself: :meth:`views` cuts any ``(R, P)`` tensor
+    (online weights, target weights, gradients, Adam moments) into named layer views,
+    so every such tensor shares one layout.
+    """
+
+    def __init__(self, n_runs: int, n_inputs: int, hidden: int = 50, n_actions: int = N_ACTIONS,
+                 dueling: bool = False):
+        if n_runs < 1 or n_inputs < 1 or hidden < 1 or n_actions < 1:
+            raise ValueError("n_runs, n_inputs, hidden and n_actions must be >= 1")
+        self.n_runs, self.n_inputs, self.hidden = int(n_runs), int(n_inputs), int(hidden)
+        self.n_actions, self.dueling = int(n_actions), bool(dueling)
+        D, H, A = self.n_inputs, self.hidden, self.n_actions
+        if dueling:
+            shapes = [("W1", (D, 2 * H)), ("b1", (2 * H,)), ("Wv", (H, 1)), ("bv", (1,)),
+                      ("Wa", (H, A)), ("ba", (A,))]
+        else:
+            shapes = [("W1", (D, H)), ("b1", (H,)), ("W2", (H, A)), ("b2", (A,))]
+        self.shapes = dict(shapes)
+        self.offsets: dict[str, tuple[int, int]] = {}
+        o = 0
+        for name, shape in shapes:
+            n = math.prod(shape)
+            self.offsets[name] = (o, o + n)
+            o += n
+        self.n_params = o
+        self.hidden_total = 2 * H if dueling else H
+        # views of long-lived tensors (online/target/gradient) are cut once
+        self._views: dict = {}
+
+    # -- parameter tensors ---------------------------------------------------------------
+    def zeros(self, n_runs: int | None = None) -> torch.Tensor:
+        return torch.zeros(self.n_runs if n_runs is None else n_runs, self.n_params)
+
+    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Named views of a ``(R, P)`` tensor: weights ``(R, fan_in, fan_out)``, biases
+        ``(R, 1, fan_out)`` (ready for ``baddbmm``)."""
+        key = id(flat)
+        cached = self._views.get(key)
+        if cached is not None and cached[0] is flat:
+            return cached[1]
+        if flat.dim() != 2 or flat.shape[1] != self.n_params:
+            raise ValueError(f"expected an (R, {self.n_params}) tensor, got {tuple(flat.shape)}")
+        R = flat.shape[0]
+        out = {}
+        for name, (a, b) in self.offsets.items():
+            shape = self.shapes[name]
+            if len(shape) == 1:
+                out[name] = flat[:, a:b].view(R, 1, shape[0])
+            else:
+                out[name] = flat[:, a:b].view(R, *shape)
+        if len(self._views) > 16:
+            self._views.clear()
+        self._views[key] = (flat, out)
+        return out
+
+    def init_glorot(self, generators: list[torch.Generator]) -> torch.Tensor:
+        """A fresh ``(R, P)`` parameter tensor: Glorot-uniform weights, zero biases.
+
+        Run r draws from ``generators[r]`` only. Glorot uniform is U(-l, l) with
+        l = sqrt(6 / (fan_in + fan_out)) for each Dense layer (for the dueling net, each
+        stream's layers have their own fan-out: 50, then 1 for V and 4 for A).
+        """
+        if len(generators) != self.n_runs:
+            raise ValueError(f"expected {self.n_runs} generators, got {len(generators)}")
+        D, H, A = self.n_inputs, self.hidden, self.n_actions
+        flat = self.zeros()
+        for r, g in enumerate(generators):
+            v = self.views(flat[r:r + 1])
+            if self.dueling:
+                layers = [("W1", D, H), ("Wv", H, 1), ("Wa", H, A)]
+            else:
+                layers = [("W1", D, H), ("W2", H, A)]
+            for name, fan_in, fan_out in layers:
+                lim = math.sqrt(6.0 / (fan_in + fan_out))
+                w = torch.empty(self.shapes[name]).uniform_(-lim, lim, generator=g)
+                v[name][0].copy_(w)
+        return flat
+
+    # -- maths ---------------------------------------------------------------------------
+    def forward(self, params: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, ForwardCache]:
+        """Q-values ``(R, B, A)`` for inputs ``x`` ``(R, B, in)`` float32."""
+        p = self.views(params)
+        h = torch.sigmoid(torch.baddbmm(p["b1"], x, p["W1"]))
+        if self.dueling:
+            H = self.hidden
+            v = torch.baddbmm(p["bv"], h[:, :, :H], p["Wv"])
+            a = torch.baddbmm(p["ba"], h[:, :, H:], p["Wa"])
+            q = a.sub_(a.mean(dim=2, keepdim=True)).add_(v)
+        else:
+            q = torch.baddbmm(p["b2"], h, p["W2"])
+        return q, ForwardCache(x=x, h=h)
+
+    def q_values(self, params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return self.forward(params, x)[0]
+
+    def backward(self, params: torch.Tensor, cache: ForwardCache, grad_q: torch.Tensor,
+                 out: torch.Tensor | None = None) -> torch.Tensor:
+        """Gradient of a loss w.r.t. the parameters, given dLoss/dQ ``(R, B, A)``.
+
+        Writes into ``out`` (an ``(R, P)`` tensor, allocated when None) and returns it.
+        Biases' gradients are sums over the batch; the sigmoid's derivative is h(1-h).
+        """
+        if out is None:
+            out = self.zeros(params.shape[0])
+        p = self.views(params)
+        g = self.views(out)
+        x, h = cache.x, cache.h
+        if self.dueling:
+            H = self.hidden
+            hv, ha = h[:, :, :H], h[:, :, H:]
+            # Q_j = V + A_j - mean_k A_k  =>  dV = sum_j gQ_j,  dA_j = gQ_j - mean_k gQ_k
+            g_v = grad_q.sum(dim=2, keepdim=True)
+            g_a = grad_q - grad_q.mean(dim=2, keepdim=True)
+            torch.bmm(hv.transpose(1, 2), g_v, out=g["Wv"])
+            torch.sum(g_v, dim=1, keepdim=True, out=g["bv"])
+            torch.bmm(ha.transpose(1, 2), g_a, out=g["Wa"])
+            torch.sum(g_a, dim=1, keepdim=True, out=g["ba"])
+            g_h = torch.cat((torch.bmm(g_v, p["Wv"].transpose(1, 2)),
+                             torch.bmm(g_a, p["Wa"].transpose(1, 2))), dim=2)
+        else:
+            torch.bmm(h.transpose(1, 2), grad_q, out=g["W2"])
+            torch.sum(grad_q, dim=1, keepdim=True, out=g["b2"])
+            g_h = torch.bmm(grad_q, p["W2"].transpose(1, 2))
+        # sigmoid': h (1 - h)
+        g_pre = g_h.mul_(h).mul_(1.0 - h)
+        torch.bmm(x.transpose(1, 2), g_pre, out=g["W1"])
+        torch.sum(g_pre, dim=1, keepdim=True, out=g["b1"])
+        return out
+
+
+def reference_module(net: StackedMLP, params_row: torch.Tensor) -> torch.nn.Module:
+    """A plain ``nn.Module`` computing run ``params_row``'s network with autograd.
+
+    Used by the tests (gradient check) and the speed benchmark (reference loop).
+    ``params_row`` is one row ``(P,)`` of a parameter tensor; it is copied.
+    """
+    v = net.views(params_row.detach().reshape(1, -1).clone())
+    D, H, A = net.n_inputs, net.hidden, net.n_actions
+
+    class _Ref(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            if net.dueling:
+                self.v1 = torch.nn.Linear(D, H)
+                self.a1 = torch.nn.Linear(D, H)
+                self.v2 = torch.nn.Linear(H, 1)
+                self.a2 = torch.nn.Linear(H, A)
+                with torch.no_grad():
+                    self.v1.weight.copy_(v["W1"][0, :, :H].T)
+                    self.v1.bias.copy_(v["b1"][0, 0, :H])
+                    self.a1.weight.copy_(v["W1"][0, :, H:].T)
+                    self.a1.bias.copy_(v["b1"][0, 0, H:])
+                    self.v2.weight.copy_(v["Wv"][0].T)
+                    self.v2.bias.copy_(v["bv"][0, 0])
+                    self.a2.weight.copy_(v["Wa"][0].T)
+                    self.a2.bias.copy_(v["ba"][0, 0])
+            else:
+                self.l1 = torch.nn.Linear(D, H)
+                self.l2 = torch.nn.Linear(H, A)
+                with torch.no_grad():
+                    self.l1.weight.copy_(v["W1"][0].T)
+                    self.l1.bias.copy_(v["b1"][0, 0])
+                    self.l2.weight.copy_(v["W2"][0].T)
+                    self.l2.bias.copy_(v["b2"][0, 0])
+
+        def forward(self, x):
+            if net.dueling:
+                val = self.v2(torch.sigmoid(self.v1(x)))
+                adv = self.a2(torch.sigmoid(self.a1(x)))
+                return val + adv - adv.mean(dim=-1, keepdim=True)
+            return self.l2(torch.sigmoid(self.l1(x)))
+
+        def flat_grad(self) -> torch.Tensor:
+            """The parameters' ``.grad`` in :class:`StackedMLP`'s layout, shape (P,)."""
+            out = net.zeros(1)
+            g = net.views(out)
+            if net.dueling:
+                g["W1"][0, :, :H] = self.v1.weight.grad.T
+                g["b1"][0, 0, :H] = self.v1.bias.grad
+                g["W1"][0, :, H:] = self.a1.weight.grad.T
+                g["b1"][0, 0, H:] = self.a1.bias.grad
+                g["Wv"][0] = self.v2.weight.grad.T
+                g["bv"][0, 0] = self.v2.bias.grad
+                g["Wa"][0] = self.a2.weight.grad.T
+                g["ba"][0, 0] = self.a2.bias.grad
+            else:
+                g["W1"][0] = self.l1.weight.grad.T
+                g["b1"][0, 0] = self.l1.bias.grad
+                g["W2"][0] = self.l2.weight.grad.T
+                g["b2"][0, 0] = self.l2.bias.grad
+            return out[0]
+
+    return _Ref()

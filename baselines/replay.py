@@ -1,0 +1,324 @@
+"""Per-run experience replay for R stacked runs, with demonstration prefill (SPEC §3).
+
+Each run has its own buffer of transitions ``(s, a, r, s', a', done)``; ``a'`` is the
+action actually taken in ``s'`` (SARSA's target needs it; Q-learning ignores it).
+All R buffers live in shared arrays with a leading run axis, so adding one transition
+per run and gathering one minibatch per run are single vectorised calls.
+
+Capacity (the implementation's behaviour is the default, ``mode="implementation"``):
+
+* without demonstrations, a FIFO of ``capacity`` (20,000) transitions;
+* with demonstrations, the authors' code replaced the buffer by an *unbounded* deque
+  before prefilling it, so nothing is ever evicted: the buffer starts with every demo
+  transition (~35k for 1000 demos on 10x10) and grows by one transition per step;
+* ``mode="bounded"``: always a FIFO of ``capacity`` (a prefill larger than the
+  capacity keeps its newest ``capacity`` transitions; later steps evict the oldest).
+
+Storage: observations are binary planes, stored bit-packed (``np.packbits`` over the
+flattened 3N² values, 38 bytes instead of 300 on 10x10), which keeps the unbounded
+buffers of 10 runs (several hundred thousand transitions each) in a few hundred MB and
+makes checkpoints cheap. Minibatches are drawn *without replacement* (the authors used
+``random.sample``) by Floyd's algorithm, and gathered and unpacked by one compiled
+kernel straight into preallocated float32 tensors.
+
+Randomness: :class:`RunStreams` gives every run its own counter-based stream
+(splitmix64, one 64-bit state per run), so run r's draws never depend on the others.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import torch
+
+_U64 = np.uint64
+REPLAY_MODES = ("implementation", "bounded")
+
+
+# --------------------------------------------------------------------------------------
+# per-run random streams
+# --------------------------------------------------------------------------------------
+@numba.njit(cache=True, inline="always")
+def _next_u64(state, r):
+    z = state[r] + _U64(0x9E3779B97F4A7C15)
+    state[r] = z
+    z = (z ^ (z >> _U64(30))) * _U64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> _U64(27))) * _U64(0x94D049BB133111EB)
+    return z ^ (z >> _U64(31))
+
+
+@numba.njit(cache=True, inline="always")
+def _uniform(state, r):
+    return np.float64(_next_u64(state, r) >> _U64(11)) * (1.0 / 9007199254740992.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _randbelow(state, r, n):
+    return np.int64(_uniform(state, r) * n)
+
+
+@numba.njit(cache=True)
+def _eps_greedy_kernel(state, eps, greedy, mask, n_actions, out):
+    for r in range(state.shape[0]):
+        if not mask[r]:
+            continue
+        # the authors: greedy if uniform(0, 1) > eps, else a uniformly random action
+        if _uniform(state, r) > eps[r]:
+            out[r] = greedy[r]
+        else:
+            out[r] = _randbelow(state, r, n_actions)
+
+
+def seed_state(seed_words) -> np.uint64:
+    """A well-mixed 64-bit stream state from an int or a sequence of ints."""
+    ss = np.random.SeedSequence(seed_words)
+    return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
+
+
+class RunStreams:
+    """One splitmix64 stream per run; ``state`` (R,) uint64 is the whole RNG state."""
+
+    def __init__(self, seeds):
+        self.state = np.array([seed_state(s) for s in seeds], dtype=np.uint64)
+
+    def eps_greedy(self, greedy: np.ndarray, eps: np.ndarray, mask: np.ndarray,
+                   out: np.ndarray, n_actions: int = 4) -> np.ndarray:
+        """ε-greedy over runs: ``out[r]`` for runs in ``mask`` (others untouched)."""
+        _eps_greedy_kernel(self.state, np.ascontiguousarray(eps, np.float64),
+                           np.ascontiguousarray(greedy, np.int64), mask, n_actions, out)
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# sampling kernel
+# --------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _sample_kernel(state, sizes, starts, mods, mask, m, s_bits, s2_bits, act, rew, act2, done,
+                   out_x, out_a, out_r, out_a2, out_d, out_nd, out_idx):
+    """For every run in ``mask``: m distinct uniform indices (Floyd), gathered/unpacked.
+
+    Logical transition i of run r (0 = oldest) is stored at slot (starts[r] + i) % mods[r].
+    out_x[r, :m] = s, out_x[r, m:2m] = s' (float 0/1), D = out_x.shape[2] bits.
+    """
+    R = state.shape[0]
+    D = out_x.shape[2]
+    nb = s_bits.shape[2]
+    scratch = np.empty((2 * m, nb), np.uint8)
+    for r in range(R):
+        if not mask[r]:
+            continue
+        n = sizes[r]
+        # Floyd's algorithm: a uniform m-subset of range(n)
+        k = 0
+        for j in range(n - m, n):
+            t = _randbelow(state, r, j + 1)
+            dup = False
+            for q in range(k):
+                if out_idx[r, q] == t:
+                    dup = True
+                    break
+            out_idx[r, k] = j if dup else t
+            k += 1
+        # first touch every sampled row (independent loads: the cache misses overlap),
+        # then unpack from the small contiguous copy
+        for q in range(m):
+            slot = (starts[r] + out_idx[r, q]) % mods[r]
+            out_a[r, q] = act[r, slot]
+            out_r[r, q] = rew[r, slot]
+            out_a2[r, q] = act2[r, slot]
+            out_d[r, q] = 1.0 if done[r, slot] else 0.0
+            out_nd[r, q] = 1.0 - out_d[r, q]
+            for j in range(nb):
+                scratch[q, j] = s_bits[r, slot, j]
+                scratch[m + q, j] = s2_bits[r, slot, j]
+        full = D >> 3
+        for q in range(2 * m):
+            for j in range(full):
+                b = scratch[q, j]
+                base = j << 3
+                for k in range(8):
+                    out_x[r, q, base + k] = np.float32((b >> (7 - k)) & 1)
+            for i in range(full << 3, D):
+                out_x[r, q, i] = np.float32((scratch[q, i >> 3] >> (7 - (i & 7))) & 1)
+
+
+class StackedReplay:
+    """R replay buffers (one per run) of transitions over ``obs_dim`` binary inputs.
+
+    Storage is shared: ``slots >= capacity`` rows per run. A bounded run is a ring over
+    the first ``capacity`` slots; an unbounded run uses slots 0, 1, 2, ... and the
+    storage grows (for all runs) when one of them needs more.
+    """
+
+    def __init__(self, n_runs: int, obs_dim: int, capacity: int = 20000,
+                 mode: str = "implementation"):
+        if mode not in REPLAY_MODES:
+            raise ValueError(f"replay mode must be one of {REPLAY_MODES}, got {mode!r}")
+        if capacity < 1:
+            raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+        self.n_runs, self.obs_dim, self.capacity, self.mode = n_runs, obs_dim, capacity, mode
+        self.n_bytes = (obs_dim + 7) // 8
+        self.unbounded = np.zeros(n_runs, np.bool_)  # set by prefill (implementation mode)
+        self.count = np.zeros(n_runs, np.int64)      # transitions ever added
+        self._alloc(capacity)
+
+    # -- storage -------------------------------------------------------------------------
+    _KEYS = ("s", "s2", "a", "r", "a2", "done")
+
+    def _alloc(self, slots: int) -> None:
+        R, nb = self.n_runs, self.n_bytes
+        self.s = np.zeros((R, slots, nb), np.uint8)
+        self.s2 = np.zeros((R, slots, nb), np.uint8)
+        self.a = np.zeros((R, slots), np.int64)
+        self.r = np.zeros((R, slots), np.float32)
+        self.a2 = np.zeros((R, slots), np.int64)
+        self.done = np.zeros((R, slots), np.bool_)
+
+    @property
+    def slots(self) -> int:
+        return self.s.shape[1]
+
+    def _grow(self, need: int) -> None:
+        old = self.slots
+        if need <= old:
+            return
+        arrays = {k: getattr(self, k) for k in self._KEYS}
+        self._alloc(max(need, int(old * 1.5)))
+        for k, v in arrays.items():
+            getattr(self, k)[:, :old] = v
+
+    def sizes(self) -> np.ndarray:
+        """(R,) transitions currently held per run."""
+        return np.where(self.unbounded, self.count, np.minimum(self.count, self.capacity))
+
+    def _starts(self) -> np.ndarray:
+        """(R,) slot of each run's oldest transition."""
+        wrapped = ~self.unbounded & (self.count > self.capacity)
+        return np.where(wrapped, self.count % self.capacity, 0).astype(np.int64)
+
+    def _mods(self) -> np.ndarray:
+        """(R,) ring length per run (bounded: capacity; unbounded: all slots)."""
+        return np.where(self.unbounded, self.slots, self.capacity).astype(np.int64)
+
+    # -- filling -------------------------------------------------------------------------
+    @staticmethod
+    def pack(obs: np.ndarray) -> np.ndarray:
+        """(..., obs_dim) 0/1 values -> (..., n_bytes) packed bits."""
+        return np.packbits(np.asarray(obs).astype(np.bool_, copy=False), axis=-1)
+
+    def prefill(self, run: int, obs, actions, rewards, next_obs, next_actions, dones) -> None:
+        """Put demonstration transitions into run ``run``'s (empty) buffer.
+
+        In ``implementation`` mode the run's buffer becomes unbounded (the authors'
+        ``deque()`` without ``maxlen``); in ``bounded`` mode only the newest
+        ``capacity`` transitions are kept.
+        """
+        if self.count[run] != 0:
+            raise ValueError(f"run {run}: prefill needs an empty buffer")
+        T = len(actions)
+        if T == 0:
+            return
+        obs = np.asarray(obs).reshape(T, -1)
+        next_obs = np.asarray(next_obs).reshape(T, -1)
+        if obs.shape[1] != self.obs_dim:
+            raise ValueError(f"demonstration observations have {obs.shape[1]} values, "
+                             f"the network expects {self.obs_dim}")
+        first = 0
+        if self.mode == "implementation":
+            self.unbounded[run] = True
+            self._grow(T + 1)
+        elif T > self.capacity:
+            first = T - self.capacity
+        n = T - first
+        sl = slice(first, T)
+        self.s[run, :n] = self.pack(obs[sl])
+        self.s2[run, :n] = self.pack(next_obs[sl])
+        self.a[run, :n] = np.asarray(actions)[sl]
+        self.r[run, :n] = np.asarray(rewards)[sl]
+        self.a2[run, :n] = np.asarray(next_actions)[sl]
+        self.done[run, :n] = np.asarray(dones)[sl]
+        self.count[run] = n
+
+    def add(self, mask: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+            next_obs: np.ndarray, next_actions: np.ndarray, dones: np.ndarray) -> None:
+        """One transition for every run in ``mask``; arrays have a leading run axis R."""
+        runs = np.flatnonzero(mask)
+        if len(runs) == 0:
+            return
+        slot = np.where(self.unbounded, self.count, self.count % self.capacity)[runs]
+        need = int(slot.max()) + 1
+        if need > self.slots:
+            self._grow(need)
+        self.s[runs, slot] = self.pack(obs[runs].reshape(len(runs), -1))
+        self.s2[runs, slot] = self.pack(next_obs[runs].reshape(len(runs), -1))
+        self.a[runs, slot] = actions[runs]
+        self.r[runs, slot] = rewards[runs]
+        self.a2[runs, slot] = next_actions[runs]
+        self.done[runs, slot] = dones[runs]
+        self.count[runs] += 1
+
+    # -- sampling ------------------------------------------------------------------------
+    def sample_into(self, streams: RunStreams, mask: np.ndarray, batch: "Batch") -> None:
+        """Draw ``batch.size`` distinct transitions for every run in ``mask`` into ``batch``."""
+        sizes = self.sizes()
+        if np.any(sizes[mask] < batch.size):
+            raise ValueError("a run in the mask holds fewer transitions than the batch size")
+        _sample_kernel(streams.state, sizes, self._starts(), self._mods(), mask, batch.size,
+                       self.s, self.s2, self.a, self.r, self.a2, self.done,
+                       batch.x_np, batch.a_np, batch.r_np, batch.a2_np, batch.d_np, batch.nd_np,
+                       batch.idx)
+
+    # -- inspection and state --------------------------------------------------------------
+    def contents(self, run: int) -> dict[str, np.ndarray]:
+        """Run ``run``'s transitions, oldest first, unpacked (for tests and inspection)."""
+        n = int(self.sizes()[run])
+        slots = (self._starts()[run] + np.arange(n)) % self._mods()[run]
+        unpack = lambda b: np.unpackbits(b, axis=-1)[:, :self.obs_dim]  # noqa: E731
+        return dict(obs=unpack(self.s[run, slots]), actions=self.a[run, slots].copy(),
+                    rewards=self.r[run, slots].copy(), next_obs=unpack(self.s2[run, slots]),
+                    next_actions=self.a2[run, slots].copy(), dones=self.done[run, slots].copy())
+
+    def state_dict(self) -> dict:
+        used = int(min(self.slots, max(int(self.sizes().max(initial=0)), 1)))
+        d = dict(capacity=self.capacity, mode=self.mode, obs_dim=self.obs_dim,
+                 unbounded=self.unbounded.copy(), count=self.count.copy(), slots=self.slots)
+        for k in self._KEYS:
+            d[k] = getattr(self, k)[:, :used].copy()
+        return d
+
+    def load_state_dict(self, d: dict) -> None:
+        if (int(d["capacity"]), d["mode"], int(d["obs_dim"])) != (self.capacity, self.mode,
+                                                                  self.obs_dim):
+            raise ValueError("replay state was saved with another capacity/mode/obs size")
+        self.unbounded[:] = np.asarray(d["unbounded"])
+        self.count[:] = np.asarray(d["count"])
+        self._alloc(int(d["slots"]))
+        for k in self._KEYS:
+            v = np.asarray(d[k])
+            getattr(self, k)[:, :v.shape[1]] = v
+
+
+class Batch:
+    """Preallocated minibatch tensors for R runs (numpy views share the memory).
+
+    ``x`` is ``(R, 2m, obs_dim)``: rows ``:m`` are the states s, rows ``m:`` the next
+    states s' (one target-network pass covers both).
+    """
+
+    def __init__(self, n_runs: int, size: int, obs_dim: int):
+        self.size = size
+        self.x_np = np.zeros((n_runs, 2 * size, obs_dim), np.float32)
+        self.a_np = np.zeros((n_runs, size), np.int64)
+        self.r_np = np.zeros((n_runs, size), np.float32)
+        self.a2_np = np.zeros((n_runs, size), np.int64)
+        self.d_np = np.zeros((n_runs, size), np.float32)   # 1.0 on terminal transitions
+        self.nd_np = np.zeros((n_runs, size), np.float32)  # 1 - d
+        self.idx = np.zeros((n_runs, size), np.int64)
+        self.x = torch.from_numpy(self.x_np)
+        self.s = self.x[:, :size]
+        self.s2 = self.x[:, size:]
+        self.a = torch.from_numpy(self.a_np)
+        self.r = torch.from_numpy(self.r_np)
+        self.a2 = torch.from_numpy(self.a2_np)
+        self.d = torch.from_numpy(self.d_np)
+        self.nd = torch.from_numpy(self.nd_np)
