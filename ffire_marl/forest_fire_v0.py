@@ -138,7 +138,6 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-import gymnasium
 import numpy as np
 from gymnasium.spaces import Box, Discrete
 from pettingzoo import ParallelEnv
@@ -261,7 +260,9 @@ class ForestFireParallelEnv(ParallelEnv):
         self._actions = np.zeros((1, K), np.int64)
         self._live: dict[str, int] = {}
         self._has_reset = False
-        self._renderer: _render.HumanRenderer | None = None
+        self._renderer = _render.ModeRenderer(self.render_mode, fps=self.metadata["render_fps"],
+                                              caption=self.metadata["name"],
+                                              hint="forest_fire_v0.parallel_env(render_mode='rgb_array')")
 
     # -- spaces ---------------------------------------------------------------------------
     def observation_space(self, agent: str) -> Box:
@@ -430,27 +431,10 @@ class ForestFireParallelEnv(ParallelEnv):
         return st
 
     def render(self):
-        mode = self.render_mode
-        if mode is None:
-            gymnasium.logger.warn(
-                "You are calling render method without specifying any render mode "
-                "(e.g. forest_fire_v0.parallel_env(render_mode='rgb_array'))."
-            )
-            return None
-        if mode == "rgb_array":
-            return _render.rgb_array(self._core, 0)
-        if mode == "ansi":
-            return _render.ansi(self._core, 0)
-        if self._renderer is None:
-            self._renderer = _render.HumanRenderer(fps=self.metadata["render_fps"],
-                                                   caption=self.metadata["name"])
-        self._renderer.render(self._core, 0)
-        return None
+        return self._renderer(self._core, 0)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._renderer.close()
 
     def __str__(self) -> str:
         return self.metadata["name"]

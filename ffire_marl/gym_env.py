@@ -119,7 +119,9 @@ class ForestFireEnv(gymnasium.Env):
         self._action = np.zeros((1, 1), np.int64)
         self._core_seeded = False
         self._has_reset = False
-        self._renderer: _render.HumanRenderer | None = None
+        self._renderer = _render.ModeRenderer(self.render_mode, fps=self.metadata["render_fps"],
+                                              caption="ForestFire-v0",
+                                              hint="gym.make('ffire_marl/ForestFire-v0', render_mode='rgb_array')")
 
     @property
     def core(self) -> FireCore:
@@ -181,27 +183,10 @@ class ForestFireEnv(gymnasium.Env):
         return obs, info
 
     def render(self):
-        mode = self.render_mode
-        if mode is None:
-            gymnasium.logger.warn(
-                "You are calling render method without specifying any render mode "
-                "(e.g. gym.make('ffire_marl/ForestFire-v0', render_mode='rgb_array'))."
-            )
-            return None
-        if mode == "rgb_array":
-            return _render.rgb_array(self._core, 0)
-        if mode == "ansi":
-            return _render.ansi(self._core, 0)
-        if self._renderer is None:
-            self._renderer = _render.HumanRenderer(fps=self.metadata["render_fps"],
-                                                   caption="ForestFire-v0")
-        self._renderer.render(self._core, 0)
-        return None
+        return self._renderer(self._core, 0)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._renderer.close()
 
 
 class ForestFireVectorEnv(VectorEnv):

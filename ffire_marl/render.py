@@ -17,6 +17,7 @@ environment ``b`` of the batch and never changes it.
 * :class:`HumanRenderer` -- a pygame window (optional extra ``ffire_marl[human]``;
   pygame is imported only when a window is opened; headless tests use
   ``SDL_VIDEODRIVER=dummy``).
+* :class:`ModeRenderer` -- the ``render()`` of every adapter, by render mode.
 * :func:`save_gif` -- frames from :func:`rgb_array` to an animated GIF with Pillow.
 """
 
@@ -159,6 +160,41 @@ class HumanRenderer:
         self._window = None
         self._clock = None
         self._size = None
+
+
+class ModeRenderer:
+    """The ``render()`` of every adapter: environment ``b`` of a core in one render mode.
+
+    ``"rgb_array"`` returns a frame, ``"ansi"`` a string, ``"human"`` draws into a pygame
+    window (opened on the first frame) and returns None; with no render mode it warns, as
+    Gymnasium and PettingZoo do, and returns None. ``hint`` is the constructor call the
+    warning suggests.
+    """
+
+    def __init__(self, mode: str | None, *, fps: float, caption: str, hint: str):
+        self.mode, self.fps, self.caption, self.hint = mode, fps, caption, hint
+        self._window: HumanRenderer | None = None
+
+    def __call__(self, core: FireCore, b: int = 0):
+        if self.mode is None:
+            import gymnasium  # noqa: PLC0415
+
+            gymnasium.logger.warn("You are calling render method without specifying any "
+                                  f"render mode (e.g. {self.hint}).")
+            return None
+        if self.mode == "rgb_array":
+            return rgb_array(core, b)
+        if self.mode == "ansi":
+            return ansi(core, b)
+        if self._window is None:
+            self._window = HumanRenderer(fps=self.fps, caption=self.caption)
+        self._window.render(core, b)
+        return None
+
+    def close(self) -> None:
+        if self._window is not None:
+            self._window.close()
+            self._window = None
 
 
 def save_gif(frames: Iterable[np.ndarray] | Sequence[np.ndarray], path: str | os.PathLike,
