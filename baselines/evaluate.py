@@ -19,7 +19,7 @@ import torch
 
 from baselines.learner import LearnerConfig
 from baselines.networks import StackedMLP
-from baselines.train import (CHECKPOINT, CONFIG, RUN_FORMAT, TrainError, load_checkpoint,
+from baselines.train import (CHECKPOINT, TrainError, load_checkpoint, read_run_config,
                              worker_dir, worker_seeds)
 from ffire_marl.config import FireConfig
 
@@ -27,15 +27,7 @@ from ffire_marl.config import FireConfig
 def load_policies(run_dir) -> tuple[dict, FireConfig, list[int], StackedMLP, torch.Tensor]:
     """(config, FireConfig, seeds, net, params (R, P)) of a run's latest checkpoints."""
     run_dir = Path(run_dir)
-    cfg_path = run_dir / CONFIG
-    if not cfg_path.exists():
-        raise TrainError(f"{str(run_dir)!r} holds no training run ({CONFIG} missing)")
-    try:
-        cfg = json.loads(cfg_path.read_text())
-        if cfg.get("format") != RUN_FORMAT:
-            raise ValueError("not an ffire training run config")
-    except (ValueError, OSError) as e:
-        raise TrainError(f"{str(cfg_path)!r} is unreadable: {e}") from None
+    cfg = read_run_config(run_dir)
     fire = FireConfig.from_dict(cfg["fire_config"])
     lcfg = LearnerConfig.from_dict(cfg["learner"])
     seeds, rows = [], []

@@ -883,16 +883,8 @@ def prepare_run(args) -> tuple[Path, dict, bool]:
             Path(args.out).resolve() != Path(args.resume).resolve():
         raise TrainError(f"--resume {args.resume!r} and --out {args.out!r} name different folders")
     out = Path(out)
-    cfg_path = out / CONFIG
     if resume:
-        if not cfg_path.exists():
-            raise TrainError(f"--resume: {str(out)!r} holds no training run ({CONFIG} missing)")
-        try:
-            saved = json.loads(cfg_path.read_text())
-            if saved.get("format") != RUN_FORMAT:
-                raise ValueError("not an ffire training run config")
-        except (ValueError, OSError) as e:
-            raise TrainError(f"{str(cfg_path)!r} is unreadable: {e}") from None
+        saved = read_run_config(out, "--resume: ")
         cfg = _requested_config(args, saved)
         diff = config_diff(identity(saved), identity(cfg))
         if diff:
@@ -909,6 +901,20 @@ def prepare_run(args) -> tuple[Path, dict, bool]:
             raise TrainError(f"{str(out)!r} already holds {what} ({', '.join(held)}); pass --resume "
                              f"to continue it (same options) or choose another --out")
     return out, cfg, False
+
+
+def read_run_config(run_dir: Path, context: str = "") -> dict:
+    """The ``config.json`` of the training run in ``run_dir``, or TrainError saying why not."""
+    cfg_path = Path(run_dir) / CONFIG
+    if not cfg_path.exists():
+        raise TrainError(f"{context}{str(run_dir)!r} holds no training run ({CONFIG} missing)")
+    try:
+        cfg = json.loads(cfg_path.read_text())
+        if cfg.get("format") != RUN_FORMAT:
+            raise ValueError("not an ffire training run config")
+    except (ValueError, OSError) as e:
+        raise TrainError(f"{str(cfg_path)!r} is unreadable: {e}") from None
+    return cfg
 
 
 def _differs(path: Path, cfg: dict) -> bool:
