@@ -22,7 +22,7 @@ makes checkpoints cheap. Minibatches are drawn *without replacement* (the author
 kernel straight into preallocated float32 tensors.
 
 Randomness: :class:`RunStreams` gives every run its own counter-based stream
-(splitmix64, one 64-bit state per run), so run r's draws never depend on the others.
+(:mod:`ffire_marl.rng`, one 64-bit state per run), so run r's draws never depend on the others.
 """
 
 from __future__ import annotations
@@ -31,42 +31,24 @@ import numba
 import numpy as np
 import torch
 
-_U64 = np.uint64
+from ffire_marl.rng import randbelow, uniform
+
 REPLAY_MODES = ("implementation", "bounded")
 
 
 # --------------------------------------------------------------------------------------
 # per-run random streams
 # --------------------------------------------------------------------------------------
-@numba.njit(cache=True, inline="always")
-def _next_u64(state, r):
-    z = state[r] + _U64(0x9E3779B97F4A7C15)
-    state[r] = z
-    z = (z ^ (z >> _U64(30))) * _U64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> _U64(27))) * _U64(0x94D049BB133111EB)
-    return z ^ (z >> _U64(31))
-
-
-@numba.njit(cache=True, inline="always")
-def _uniform(state, r):
-    return np.float64(_next_u64(state, r) >> _U64(11)) * (1.0 / 9007199254740992.0)
-
-
-@numba.njit(cache=True, inline="always")
-def _randbelow(state, r, n):
-    return np.int64(_uniform(state, r) * n)
-
-
 @numba.njit(cache=True)
 def _eps_greedy_kernel(state, eps, greedy, mask, n_actions, out):
     for r in range(state.shape[0]):
         if not mask[r]:
             continue
         # the authors: greedy if uniform(0, 1) > eps, else a uniformly random action
-        if _uniform(state, r) > eps[r]:
+        if uniform(state, r) > eps[r]:
             out[r] = greedy[r]
         else:
-            out[r] = _randbelow(state, r, n_actions)
+            out[r] = randbelow(state, r, n_actions)
 
 
 def seed_state(seed_words) -> np.uint64:
@@ -111,7 +93,7 @@ def _sample_kernel(state, sizes, starts, mods, mask, m, s_bits, s2_bits, act, re
         # Floyd's algorithm: a uniform m-subset of range(n)
         k = 0
         for j in range(n - m, n):
-            t = _randbelow(state, r, j + 1)
+            t = randbelow(state, r, j + 1)
             dup = False
             for q in range(k):
                 if out_idx[r, q] == t:

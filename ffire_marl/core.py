@@ -18,7 +18,7 @@ containment test (only while it can still change: not yet contained, fire never 
 border, something burning); then the reward and termination.
 
 Randomness (start cells) comes from a per-environment counter-based stream
-(splitmix64), so environment b of a batch behaves exactly as a single environment
+(splitmix64, :mod:`ffire_marl.rng`), so environment b of a batch behaves exactly as a single environment
 seeded the same way, whatever the batch size.
 """
 
@@ -30,6 +30,7 @@ import numba
 import numpy as np
 
 from ffire_marl.config import FireConfig, ring_cells
+from ffire_marl.rng import randbelow, seed_to_state
 
 GRASS, BURNING, BURNT, DUG = 0, 1, 2, 3
 _IGNITING = 4  # transient code: ignited in this fire phase, gives heat from the next step on
@@ -40,34 +41,6 @@ ACTION_NAMES = ("N", "S", "E", "W")
 ACTION_DELTAS = np.array([(0, -1), (0, 1), (1, 0), (-1, 0)], dtype=np.int64)
 
 PLANE_SELF, PLANE_BURNING, PLANE_DUG, PLANE_OTHERS = 0, 1, 2, 3
-
-_U64 = np.uint64
-
-
-# --------------------------------------------------------------------------------------
-# random stream: splitmix64, one 64-bit state per environment
-# --------------------------------------------------------------------------------------
-@numba.njit(cache=True, inline="always")
-def _next_u64(state, b):
-    z = state[b] + _U64(0x9E3779B97F4A7C15)
-    state[b] = z
-    z = (z ^ (z >> _U64(30))) * _U64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> _U64(27))) * _U64(0x94D049BB133111EB)
-    return z ^ (z >> _U64(31))
-
-
-@numba.njit(cache=True, inline="always")
-def _randbelow(state, b, n):
-    """Uniform integer in [0, n) (53-bit float scaling; bias < 2**-40 for small n)."""
-    u = _next_u64(state, b) >> _U64(11)
-    return np.int64(np.float64(u) * (1.0 / 9007199254740992.0) * n)
-
-
-def seed_to_state(seed: int) -> np.uint64:
-    """Map any Python int seed to a well-mixed 64-bit stream state."""
-    ss = np.random.SeedSequence(int(seed))
-    return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
-
 
 # --------------------------------------------------------------------------------------
 # kernels
@@ -97,8 +70,8 @@ def _reset_kernel(mask, cell, temp, fuel, pos, alive, n_burning, n_grass, contai
                 # radius uniform, then a cell uniform on that ring; redraw a cell an
                 # earlier bulldozer already took (k > 1 starts are distinct)
                 while True:
-                    r = _randbelow(rng, b, R)
-                    i = _randbelow(rng, b, ring_len[r])
+                    r = randbelow(rng, b, R)
+                    i = randbelow(rng, b, ring_len[r])
                     x = origin_x + ring_dx[r, i]
                     y = origin_y + ring_dy[r, i]
                     taken = False
