@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.rollout import positive_int
+from baselines.rollout import int_at_least, positive_int
 
 ALGOS = ("q", "sarsa", "dueling-q", "dueling-sarsa")
 RESULTS = "results"
@@ -264,7 +264,7 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="folder of the grid run")
     parser.add_argument("--grid-sizes", type=positive_int, nargs="+", default=[10, 14])
-    parser.add_argument("--demos", type=int, nargs="+", default=[0, 100, 1000],
+    parser.add_argument("--demos", type=int_at_least(0), nargs="+", default=[0, 100, 1000],
                         help="demonstration episodes per run (default 0 100 1000)")
     parser.add_argument("--algos", nargs="+", choices=ALGOS, default=list(ALGOS))
     parser.add_argument("--seeds", type=positive_int, default=10, help="runs per setting (default 10)")
@@ -279,9 +279,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    if any(d < 0 for d in args.demos):
-        print("ffire reproduce: error: --demos must be >= 0", file=sys.stderr)
-        return 2
     settings = grid(args.grid_sizes, args.demos, args.algos)
     try:
         results = reproduce(Path(args.out), settings, seeds=args.seeds, episodes=args.episodes,

@@ -732,22 +732,12 @@ def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merg
 # --------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from baselines.rollout import add_config_arguments, positive_int
+    from baselines.rollout import add_config_arguments, int_at_least, positive_int
 
     parser.add_argument("--algo", choices=tuple(ALGOS), default=None,
                         help="learner: q, sarsa, dueling-q or dueling-sarsa (required for a new run)")
-    parser.add_argument("--demos", type=_nonneg_int, default=None,
+    parser.add_argument("--demos", type=int_at_least(0), default=None,
                         help="demonstration episodes generated per run and prefilled (default 0)")
     parser.add_argument("--demos-file", default=None, metavar="F",
                         help="prefill every run with this `ffire demos` file instead")
