@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from baselines.checkpoint import load_checkpoint
 from baselines.learner import LearnerConfig
 from baselines.networks import StackedMLP
-from baselines.train import (CHECKPOINT, TrainError, load_checkpoint, read_run_config,
-                             worker_dir, worker_seeds)
+from baselines.runs import CHECKPOINT, TrainError, read_run_config, worker_dir, worker_seeds
 from ffire_marl.config import FireConfig
 
 

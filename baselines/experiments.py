@@ -66,7 +66,7 @@ def setting_config(setting: Setting, seeds: int, episodes: int,
                    checkpoint_every: int = 500) -> dict:
     """The ``ffire train`` run config of one setting (paper preset, implementation options)."""
     from baselines.learner import LearnerConfig
-    from baselines.train import run_config
+    from baselines.runs import run_config
     from ffire_marl.config import FireConfig
 
     demos = (dict(source="generated", episodes=setting.demos, seeding="per run")
@@ -103,7 +103,7 @@ def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarr
 
 
 def summarize_run_dir(run_dir: Path, cfg: dict, last: int) -> dict:
-    # columns: seed,episode,return,length,died,contained (see baselines.train)
+    # columns: seed,episode,return,length,died,contained (see baselines.runs)
     d = np.loadtxt(run_dir / "episodes.csv", delimiter=",", skiprows=1, ndmin=2)
     out = summarize_episodes(d[:, 0].astype(int), d[:, 1].astype(int), d[:, 2],
                              d[:, 4].astype(bool), d[:, 5].astype(bool), cfg["episodes"], last)
@@ -114,7 +114,9 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
     """Train one setting (resuming it if it was started) and write its compact result."""
     import torch
 
-    from baselines.train import CONFIG, _write_json_atomic, config_diff, identity, train_run
+    from baselines.checkpoint import write_json_atomic
+    from baselines.runs import CONFIG, config_diff, identity
+    from baselines.workers import train_run
 
     torch.set_num_threads(1)
     root = Path(root)
@@ -130,7 +132,7 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
             raise ValueError(f"{run_dir} holds a run with other options: " + "; ".join(diff))
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
-        _write_json_atomic(run_dir / CONFIG, cfg)
+        write_json_atomic(run_dir / CONFIG, cfg)
     stats = train_run(run_dir, cfg, resume=resume, progress=False)
     summary = summarize_run_dir(run_dir, cfg, last)
     result = dict(kind="learner", setting=setting.name, grid_size=setting.grid_size,
@@ -138,14 +140,14 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
                   fire_config=cfg["fire_config"], learner=cfg["learner"],
                   wall_s=float(stats["elapsed_s"]), **summary)
     result_path.parent.mkdir(parents=True, exist_ok=True)
-    _write_json_atomic(result_path, result)
+    write_json_atomic(result_path, result)
     return result
 
 
 def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, last: int) -> dict:
     """The scripted baseline under the learners' protocol: ``seeds`` runs of ``episodes``."""
     from baselines.baseline import run_baseline
-    from baselines.train import _write_json_atomic
+    from baselines.checkpoint import write_json_atomic
     from ffire_marl.config import FireConfig
 
     path = Path(root) / RESULTS / f"baseline_N{grid_size}.json"
@@ -163,7 +165,7 @@ def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, 
                   episodes=episodes, fire_config=config.to_dict(),
                   wall_s=time.perf_counter() - t0, **summarize_episodes(*cols, episodes, last))
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_json_atomic(path, result)
+    write_json_atomic(path, result)
     return result
 
 

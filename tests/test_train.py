@@ -14,8 +14,8 @@ import torch
 
 from baselines.demos import generate_demos, save_demos
 from baselines.learner import LearnerConfig
-from baselines.train import (CHECKPOINT, PART, Trainer, _DEMOS, derive_seed, main as train_main,
-                             worker_dir)
+from baselines.runs import CHECKPOINT, PART, worker_dir
+from baselines.train import Trainer, _DEMOS, derive_seed, main as train_main
 from ffire_marl.config import FireConfig
 
 ROOT = Path(__file__).resolve().parents[1]

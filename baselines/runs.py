@@ -1,0 +1,117 @@
+"""A training run on disk: its folder layout and its ``config.json`` (SPEC §3).
+
+An ``ffire train --out DIR`` folder holds:
+
+* ``config.json``: everything needed to reproduce the run (rules, learner config,
+  seeds, demonstrations, workers, version, command line), :func:`run_config`;
+* ``episodes.csv``: one row per episode of every run, ``seed,episode,return,length,died,contained``,
+  in the order the episodes ended (within one environment step, by seed), whatever
+  the number of workers;
+* ``workers/w<i>/checkpoint.pt``: worker i's whole training state (networks, target
+  networks, Adam moments and step counts, replay contents, random streams, every
+  FireCore array incl. its rng state, counters, and the length of its part CSV),
+  written atomically (temporary file + ``os.replace``) every ``--checkpoint-every``
+  episodes of its slowest run and at the end; ``workers/w<i>/part.csv``: its rows,
+  with the step index in front (the parent merges the parts in step order).
+
+Worker i trains the i-th contiguous block of the run's seeds (:func:`worker_seeds`);
+:mod:`baselines.workers` writes the folder, :mod:`baselines.evaluate` reads it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from baselines.learner import LearnerConfig
+from ffire_marl.config import FireConfig
+
+CHECKPOINT = "checkpoint.pt"
+PART = "part.csv"
+CONFIG = "config.json"
+EPISODES = "episodes.csv"
+RUN_FORMAT = "ffire-train-run"
+# config.json keys that do not change the results (ignored when comparing runs)
+NON_IDENTITY_KEYS = ("checkpoint_every", "threads", "command", "version")
+
+
+class TrainError(Exception):
+    """A user-facing error (bad input, unusable output folder or checkpoint)."""
+
+
+def run_config(fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
+               demos: dict, checkpoint_every: int = 500, threads: int = 1, workers: int = 1,
+               command: list[str] | None = None) -> dict:
+    """The ``config.json`` content of a training run."""
+    from ffire_marl import __version__
+
+    return {
+        "format": RUN_FORMAT,
+        "version": __version__,
+        "algo": learner.algo,
+        "fire_config": fire.to_dict(),
+        "learner": learner.to_dict(),
+        "seeds": [int(s) for s in seeds],
+        "episodes": int(episodes),
+        "demos": demos,
+        "workers": int(min(workers, len(seeds))),
+        "checkpoint_every": int(checkpoint_every),
+        "threads": int(threads),
+        "command": list(command) if command is not None else None,
+    }
+
+
+def identity(cfg: dict) -> dict:
+    """The part of a run config that determines the results."""
+    out = {k: v for k, v in cfg.items() if k not in NON_IDENTITY_KEYS}
+    if isinstance(out.get("demos"), dict):
+        out["demos"] = {k: v for k, v in out["demos"].items() if k != "file"}
+    return out
+
+
+def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Human-readable differences between two (nested) config dicts."""
+    diffs = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            diffs += config_diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            diffs.append(f"{prefix}{k}: {va!r} != {vb!r}")
+    return diffs
+
+
+def sha256_file(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def read_run_config(run_dir: Path, context: str = "") -> dict:
+    """The ``config.json`` of the training run in ``run_dir``, or TrainError saying why not."""
+    cfg_path = Path(run_dir) / CONFIG
+    if not cfg_path.exists():
+        raise TrainError(f"{context}{str(run_dir)!r} holds no training run ({CONFIG} missing)")
+    try:
+        cfg = json.loads(cfg_path.read_text())
+        if cfg.get("format") != RUN_FORMAT:
+            raise ValueError("not an ffire training run config")
+    except (ValueError, OSError) as e:
+        raise TrainError(f"{str(cfg_path)!r} is unreadable: {e}") from None
+    return cfg
+
+
+def worker_seeds(cfg: dict) -> list[list[int]]:
+    """The seeds of each worker process: contiguous blocks of the run's seeds."""
+    seeds = list(cfg["seeds"])
+    return [list(map(int, b)) for b in np.array_split(np.array(seeds, np.int64), cfg["workers"])
+            if len(b)]
+
+
+def worker_dir(out: Path, w: int) -> Path:
+    return Path(out) / "workers" / f"w{w}"

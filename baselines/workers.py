@@ -1,0 +1,350 @@
+"""The processes of an ``ffire train`` run: split the seeds, train, merge the rows.
+
+The runs are split into ``--workers`` contiguous blocks of seeds (default
+min(CPUs, 2): on this 2-core machine two processes with one torch thread each beat one
+process with two threads), each trained by its own process as one stack
+(:class:`baselines.train.Trainer`); the parent merges their episode rows. Float
+rounding of a batched matrix product can depend on how many runs are stacked, so the
+number of workers is part of a run's identity (same seeds *and* same workers ->
+byte-identical results). The folder they write is described in :mod:`baselines.runs`.
+
+``--resume`` continues a killed run from the checkpoints: every checkpoint is read and
+checked first, then each part CSV is cut back to its checkpoint's length, episodes.csv
+is rebuilt from the parts, and training goes on; the results are identical to an
+uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from baselines.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
+                                  load_checkpoint, save_checkpoint)
+from baselines.learner import LearnerConfig
+from baselines.runs import (CHECKPOINT, EPISODES, PART, TrainError, config_diff, identity,
+                            sha256_file, worker_dir, worker_seeds)
+from baselines.train import Trainer
+from ffire_marl.config import FireConfig
+
+CSV_HEADER = "seed,episode,return,length,died,contained\n"
+
+
+def format_row(seed: int, episode: int, ret: float, length: int, died: bool, contained: bool) -> str:
+    return f"{seed},{episode},{ret:.10g},{length},{int(died)},{int(contained)}\n"
+
+
+def _load_demos_arg(cfg: dict, fire: FireConfig):
+    d = cfg["demos"]
+    if d["source"] == "file":
+        from baselines.demos import load_demos
+
+        path = d["file"]
+        try:
+            tr = load_demos(path, fire)
+        except (ValueError, FileNotFoundError) as e:
+            raise TrainError(f"--demos-file: {e}") from None
+        if sha256_file(path) != d["sha256"]:
+            raise TrainError(f"demonstrations file {path!r} changed since the run started "
+                             f"(sha256 differs)")
+        return tr
+    if d["source"] == "generated":
+        return int(d["episodes"])
+    return None
+
+
+def _worker_checkpoint_ok(path: Path, cfg: dict, seeds: list[int]) -> dict:
+    state = load_checkpoint(path)
+    if identity(state["config"]) != identity(cfg):
+        raise CheckpointError(f"{str(path)!r} belongs to another run configuration: "
+                              + "; ".join(config_diff(identity(state["config"]), identity(cfg))))
+    if list(state["trainer"]["seeds"]) != seeds:
+        raise CheckpointError(f"{str(path)!r} holds seeds {list(state['trainer']['seeds'])}, "
+                              f"expected {seeds}")
+    return state
+
+
+def _set_parent_death_signal() -> None:
+    """Linux: have the kernel kill this worker when its parent dies (even by SIGKILL)."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except Exception:  # pragma: no cover - not Linux
+        pass
+
+
+def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, emit) -> None:
+    """Train the runs ``seeds`` in folder ``wdir``; report rows and progress via ``emit``.
+
+    ``wdir/part.csv`` holds ``iteration,seed,episode,...`` rows (the step index lets the
+    parent merge workers in the order one process would have written them) and
+    ``wdir/checkpoint.pt`` this worker's state.
+    """
+    wdir.mkdir(parents=True, exist_ok=True)
+    fire = FireConfig.from_dict(cfg["fire_config"])
+    lcfg = LearnerConfig.from_dict(cfg["learner"])
+    every = int(cfg["checkpoint_every"])
+    ckpt_path, part_path = wdir / CHECKPOINT, wdir / PART
+    state = None
+    if resume and ckpt_path.exists():
+        state = _worker_checkpoint_ok(ckpt_path, cfg, seeds)
+    trainer = Trainer(fire, lcfg, seeds, cfg["episodes"],
+                      demos=None if state is not None else _load_demos_arg(cfg, fire))
+    if state is not None:
+        trainer.load_state_dict(state["trainer"])
+        os.truncate(part_path, state["csv_bytes"])
+        next_ckpt = int(state["next_checkpoint"])
+        elapsed0 = float(state["elapsed"])
+    else:
+        with open(part_path, "w") as f:
+            f.write("iteration," + CSV_HEADER)
+        next_ckpt, elapsed0 = every, 0.0
+    t0 = time.perf_counter()
+    f = open(part_path, "a", buffering=1 << 16)
+    pending: list[tuple[int, str]] = []
+    last_emit = time.perf_counter()
+
+    def report(kind="rows") -> None:
+        nonlocal pending, last_emit
+        emit((kind, w, trainer.iteration - 1, pending,
+              dict(episodes=int(trainer.episodes_done.sum()),
+                   env_steps=int(trainer.env_steps.sum()), updates=trainer.updates,
+                   eps=float(np.mean(lcfg.epsilon(trainer.episodes_done))),
+                   wall_s=time.perf_counter() - t0, elapsed_s=elapsed0 + time.perf_counter() - t0,
+                   finished=trainer.finished)))
+        pending = []
+        last_emit = time.perf_counter()
+
+    def checkpoint() -> None:
+        f.flush()
+        save_checkpoint(ckpt_path, dict(
+            format=CHECKPOINT_FORMAT, format_version=CHECKPOINT_VERSION, config=cfg,
+            trainer=trainer.state_dict(), csv_bytes=f.tell(), next_checkpoint=next_ckpt,
+            elapsed=elapsed0 + time.perf_counter() - t0))
+
+    try:
+        while not trainer.finished:
+            it = trainer.iteration
+            ended = trainer.step()
+            for r, ep, ret, length, died, contained in ended:
+                line = format_row(trainer.seeds[r], ep, ret, length, died, contained)
+                f.write(f"{it},{line}")
+                pending.append((it, line))
+            if ended and trainer.episodes_done.min() >= next_ckpt and not trainer.finished:
+                while next_ckpt <= trainer.episodes_done.min():
+                    next_ckpt += every
+                checkpoint()
+            if time.perf_counter() - last_emit > 0.25:
+                report()
+        checkpoint()
+    finally:
+        f.close()
+    report("done")
+
+
+def _worker_entry(wdir, cfg, w, seeds, resume, conn, threads) -> None:  # pragma: no cover
+    _set_parent_death_signal()
+    torch.set_num_threads(threads)
+    try:
+        _worker_loop(Path(wdir), cfg, w, seeds, resume, conn.send)
+    except TrainError as e:
+        conn.send(("error", w, str(e), None, None))
+    except BaseException:
+        import traceback
+
+        conn.send(("error", w, traceback.format_exc(), None, None))
+    finally:
+        conn.close()
+
+
+class _Merger:
+    """Writes the workers' rows to episodes.csv in (step, run) order as they arrive."""
+
+    def __init__(self, path: Path, n_workers: int, progress_total: int, progress: bool,
+                 desc: str):
+        self.path = path
+        self.W = n_workers
+        self.pending: list[list[tuple[int, str]]] = [[] for _ in range(n_workers)]
+        self.horizon = [-1] * n_workers
+        self.stats: list[dict | None] = [None] * n_workers
+        self.f = None
+        self.bar = None
+        self.recent: list[float] = []
+        self._t0, self._steps0 = None, 0
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=progress_total, unit="ep", desc=desc, dynamic_ncols=True,
+                            file=sys.stderr)
+
+    def open(self, rows: list[str]) -> None:
+        with open(self.path, "w") as f:
+            f.write(CSV_HEADER)
+            f.writelines(rows)
+        self.f = open(self.path, "a", buffering=1 << 16)
+
+    def handle(self, msg) -> None:
+        kind, w, horizon, rows, stats = msg
+        if kind == "error":
+            raise TrainError(f"worker {w} failed: {horizon}")
+        self.pending[w].extend(rows)
+        self.horizon[w] = math.inf if kind == "done" else horizon
+        self.stats[w] = stats
+        for _, line in rows:
+            self.recent.append(float(line.split(",")[2]))
+        self.recent = self.recent[-1000:]
+        self.flush()
+        self.progress()
+
+    def flush(self) -> None:
+        h = min(self.horizon)
+        out = []
+        for w in range(self.W):
+            p = self.pending[w]
+            k = 0
+            while k < len(p) and p[k][0] <= h:
+                k += 1
+            out += [(it, w, i, line) for i, (it, line) in enumerate(p[:k])]
+            self.pending[w] = p[k:]
+        if out:
+            out.sort()
+            self.f.writelines(line for *_, line in out)
+            self.f.flush()
+
+    def progress(self) -> None:
+        if self.bar is None or any(s is None for s in self.stats):
+            return
+        done = sum(s["episodes"] for s in self.stats)
+        self.bar.update(done - self.bar.n)
+        now = time.perf_counter()
+        steps = sum(s["env_steps"] for s in self.stats)
+        if self._t0 is None:
+            self._t0, self._steps0 = now, steps
+        sps = (steps - self._steps0) / max(now - self._t0, 1e-9)
+        self.bar.set_postfix(eps=f"{np.mean([s['eps'] for s in self.stats]):.3f}",
+                             ret=f"{np.mean(self.recent) if self.recent else float('nan'):.0f}",
+                             steps_s=f"{sps:.0f}", refresh=False)
+
+    def close(self) -> None:
+        if self.f is not None:
+            self.f.close()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or continue) the training described by ``cfg`` in folder ``out``.
+
+    The runs are split over ``cfg["workers"]`` processes (1: in this process), each
+    with its own folder ``out/workers/w<i>`` (part CSV and checkpoint); this process
+    merges their rows into ``out/episodes.csv``. ``config.json`` must already be
+    written. Returns a summary dict.
+    """
+    out = Path(out)
+    blocks = worker_seeds(cfg)
+    W = len(blocks)
+    # resume: validate every checkpoint first, then cut the part files back and rebuild
+    # episodes.csv from them (rows up to the earliest checkpoint; the rest are pending)
+    merged_rows: list[str] = []
+    pend: list[list[tuple[int, str]]] = [[] for _ in range(W)]
+    horizons = [-1] * W
+    finished = [False] * W
+    if resume:
+        states = []
+        for w, seeds in enumerate(blocks):
+            p = worker_dir(out, w) / CHECKPOINT
+            states.append(_worker_checkpoint_ok(p, cfg, seeds) if p.exists() else None)
+        for w, st in enumerate(states):
+            if st is None:
+                continue
+            part = worker_dir(out, w) / PART
+            size = part.stat().st_size if part.exists() else -1
+            if size < st["csv_bytes"]:
+                raise CheckpointError(f"{str(part)!r} is shorter than its checkpoint records "
+                                      f"({size} < {st['csv_bytes']} bytes): cannot resume")
+        for w, st in enumerate(states):
+            if st is None:
+                continue
+            part = worker_dir(out, w) / PART
+            os.truncate(part, st["csv_bytes"])
+            with open(part) as f:
+                next(f)
+                for line in f:
+                    it, rest = line.split(",", 1)
+                    pend[w].append((int(it), rest))
+            done = bool(np.all(np.asarray(st["trainer"]["episodes_done"]) >= cfg["episodes"]))
+            finished[w] = done
+            horizons[w] = math.inf if done else int(st["trainer"]["iteration"]) - 1
+        del states
+    merger = _Merger(out / EPISODES, W, len(cfg["seeds"]) * cfg["episodes"], progress,
+                     f"train {cfg['algo']} x{len(cfg['seeds'])}")
+    merger.pending, merger.horizon = pend, horizons
+    h = min(horizons)
+    for w in range(W):
+        keep = [(it, w, i, line) for i, (it, line) in enumerate(pend[w]) if it <= h]
+        merger.pending[w] = pend[w][len(keep):]
+        merged_rows += [x for x in keep]
+    merged_rows.sort()
+    merger.open([line for *_, line in merged_rows])
+    del merged_rows
+    t0 = time.perf_counter()
+    try:
+        todo = [w for w in range(W) if not finished[w]]
+        if W == 1:
+            if todo:
+                _worker_loop(worker_dir(out, 0), cfg, 0, blocks[0], resume, merger.handle)
+        else:
+            _run_workers(out, cfg, blocks, todo, resume, merger)
+        merger.flush()
+    finally:
+        merger.close()
+    stats = [s for s in merger.stats if s is not None]
+    wall = time.perf_counter() - t0
+    return dict(already_complete=not todo,episodes=sum(s["episodes"] for s in stats),
+                env_steps=sum(s["env_steps"] for s in stats),
+                updates=sum(s["updates"] for s in stats), wall_s=wall,
+                elapsed_s=max([s["elapsed_s"] for s in stats], default=wall), workers=W)
+
+
+def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merger) -> None:
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")
+    procs, conns = {}, {}
+    for w in todo:
+        parent_end, child_end = ctx.Pipe(duplex=False)
+        p = ctx.Process(target=_worker_entry, daemon=True,
+                        args=(str(worker_dir(out, w)), cfg, w, blocks[w], resume, child_end,
+                              int(cfg.get("threads", 1))))
+        p.start()
+        child_end.close()
+        procs[w], conns[parent_end] = p, w
+    try:
+        while conns:
+            for c in wait(list(conns), timeout=5.0):
+                w = conns[c]
+                try:
+                    msg = c.recv()
+                except EOFError:
+                    del conns[c]
+                    procs[w].join(5)
+                    if merger.horizon[w] != math.inf:
+                        raise TrainError(f"worker {w} exited unexpectedly "
+                                         f"(exit code {procs[w].exitcode})") from None
+                    continue
+                merger.handle(msg)
+    finally:
+        for p in procs.values():
+            if p.is_alive():
+                p.terminate()
+            p.join(5)
