@@ -81,7 +81,7 @@ def reference_updates_per_s(algo: str, seconds: float, D: int = 300) -> float:
 
     def one():
         rp.sample_into(streams, mask, batch)
-        s, s2 = batch.x[0, :m], batch.x[0, m:]
+        s = batch.x[0, :m]
         a, a2 = batch.a[0], batch.a2[0]
         with torch.no_grad():
             qt = target(batch.x[0])

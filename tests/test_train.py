@@ -15,7 +15,7 @@ import torch
 from baselines.demos import generate_demos, save_demos
 from baselines.learner import LearnerConfig
 from baselines.runs import CHECKPOINT, PART, worker_dir
-from baselines.train import Trainer, _DEMOS, derive_seed, main as train_main
+from baselines.train import Trainer, _DEMOS, derive_seed
 from ffire_marl.config import FireConfig
 
 ROOT = Path(__file__).resolve().parents[1]
