@@ -44,6 +44,7 @@ RESULTS = "results"
 SETTINGS = "settings"
 CURVE_POINTS = 200  # points per seed in the stored learning curves
 GRID_FORMAT = "ffire-reproduce-grid"
+_BASELINE = 5  # derive_seed tag of the baseline runs (train.py uses 1-4)
 
 
 @dataclass(frozen=True)
@@ -147,6 +148,7 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
 def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, last: int) -> dict:
     """The scripted baseline under the learners' protocol: ``seeds`` runs of ``episodes``."""
     from baselines.baseline import run_baseline
+    from baselines.train import derive_seed
     from baselines.checkpoint import write_json_atomic
     from ffire_marl.config import FireConfig
 
@@ -157,7 +159,9 @@ def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, 
     t0 = time.perf_counter()
     parts = []
     for s in range(seeds):
-        log = run_baseline(config, episodes, seed=s)
+        # run_episodes seeds env b with seed + b: seeds 0, 1, ... would share envs, so
+        # each baseline run gets an independent derived seed, as the learners' runs do
+        log = run_baseline(config, episodes, seed=derive_seed(s, _BASELINE))
         n = len(log.returns)
         parts.append((np.full(n, s), np.arange(n), log.returns, log.died, log.contained))
     cols = [np.concatenate(c) for c in zip(*parts)]
