@@ -53,11 +53,6 @@ def derive_seed(seed: int, tag: int) -> int:
     return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 
-def _core_arrays(core: FireCore) -> dict[str, np.ndarray]:
-    """Every numpy array a FireCore holds (its whole state, rng included)."""
-    return {k: v for k, v in vars(core).items() if isinstance(v, np.ndarray)}
-
-
 # --------------------------------------------------------------------------------------
 # the trainer
 # --------------------------------------------------------------------------------------
@@ -220,7 +215,7 @@ class Trainer:
             demo_transitions=self.demo_transitions.copy(),
             learner=self.learner.state_dict(), replay=self.replay.state_dict(),
             streams=self.streams.state.copy(),
-            core={k: v.copy() for k, v in _core_arrays(self.core).items()},
+            core=self.core.state_dict(),
         )
 
     def load_state_dict(self, d: dict) -> None:
@@ -236,11 +231,10 @@ class Trainer:
         self.learner.load_state_dict(d["learner"])
         self.replay.load_state_dict(d["replay"])
         self.streams.state[:] = d["streams"]
-        arrays = _core_arrays(self.core)
-        for k, v in d["core"].items():
-            if k not in arrays or arrays[k].shape != v.shape:
-                raise CheckpointError(f"checkpoint core array {k!r} does not fit this core")
-            np.copyto(arrays[k], v)
+        try:
+            self.core.load_state_dict(d["core"])
+        except ValueError as e:
+            raise CheckpointError(f"checkpoint: {e}") from None
 
 
 # --------------------------------------------------------------------------------------

@@ -371,6 +371,7 @@ class FireCore:
         self._ignited = np.zeros(N * N, np.int64)
         self._no_starts = np.zeros((B, K, 2), np.int64)
         self._all = np.ones(B, np.bool_)
+        self._has_reset = False
 
     # -- seeding and reset -------------------------------------------------------------
     def seed(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -420,6 +421,23 @@ class FireCore:
                       self.steps, self.rng_state, float(cfg.fuel),
                       float(cfg.ignition_threshold) + 1.0, ox, oy,
                       self._ring_dx, self._ring_dy, self._ring_len, use_starts, starts)
+        self._has_reset = True
+
+    # -- checkpoints ---------------------------------------------------------------------
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Copies of every array the core holds (state, random streams, scratch)."""
+        return {k: v.copy() for k, v in vars(self).items() if isinstance(v, np.ndarray)}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state_dict` output of a core with the same config and batch size."""
+        arrays = {k: v for k, v in vars(self).items() if isinstance(v, np.ndarray)}
+        for k, v in state.items():
+            if k not in arrays or arrays[k].shape != np.shape(v):
+                raise ValueError(f"core state {k!r} does not fit this core "
+                                 f"({self.num_envs} envs, {self.config.grid_size}x{self.config.grid_size})")
+        for k, v in state.items():
+            np.copyto(arrays[k], v)
+        self._has_reset = True
 
     # -- stepping ----------------------------------------------------------------------
     def step(self, actions) -> StepResult:
@@ -428,6 +446,8 @@ class FireCore:
         ``actions``: (B, k) ints in 0..3 (or (B,) when k = 1); entries of dead bulldozers
         and of finished envs are ignored. Finished envs stay finished until ``reset``.
         """
+        if not self._has_reset:
+            raise RuntimeError("FireCore.step before the first reset(): call reset() first")
         a = np.asarray(actions)
         B, K = self.num_envs, self.n_bulldozers
         if a.shape == (B,) and K == 1:

@@ -334,6 +334,11 @@ def test_small_grids_work_with_small_radii():
         core.reset(core.done)
 
 
+def test_step_before_reset_is_an_error():
+    with pytest.raises(RuntimeError, match="reset"):
+        FireCore(FireConfig(), num_envs=2, seed=0).step(np.zeros((2, 1), np.int64))
+
+
 def test_bad_actions_and_starts_are_refused():
     core = make_core()
     with pytest.raises(ValueError, match="actions"):
@@ -353,3 +358,25 @@ def test_config_round_trips_through_a_dict():
     assert FireConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="bogus"):
         FireConfig.from_dict({"bogus": 1})
+
+
+def test_state_dict_round_trip_continues_the_same_trajectory():
+    cfg = FireConfig(n_bulldozers=2)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 4, (120, 3, 2))
+    core = FireCore(cfg, num_envs=3, seed=7)
+    core.reset()
+    for a in actions[:40]:
+        core.step(a)
+        core.reset(core.done)
+    saved = core.state_dict()
+    restored = FireCore(cfg, num_envs=3, seed=99)  # another seed: everything must come from the state
+    restored.load_state_dict(saved)
+    for a in actions[40:]:
+        r1, r2 = core.step(a).rewards.copy(), restored.step(a).rewards.copy()
+        np.testing.assert_array_equal(r1, r2)
+        core.reset(core.done)
+        restored.reset(restored.done)
+    np.testing.assert_array_equal(core.cell, restored.cell)
+    with pytest.raises(ValueError, match="does not fit"):
+        FireCore(cfg, num_envs=2).load_state_dict(saved)
