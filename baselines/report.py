@@ -166,9 +166,12 @@ def figure(results: dict, path: Path, smooth: int = 2) -> None:
                 ax.set_xlabel("episode")
             if j == 0:
                 ax.set_ylabel("return")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="lower center", ncol=5)
+    legend = {}  # label -> handle, over every panel (a panel may lack some learners)
+    for ax in axes.flat:
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, h)
+    if legend:
+        fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=5)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
