@@ -190,42 +190,35 @@ def test_determinism_under_a_seed():
         np.testing.assert_array_equal(p1(obsb), p2(obsb))
 
 
-def _run_single(config, core_seed, policy_seed, episodes):
+def _play(config, core_seed, episodes, act):
+    """Actions and returns of ``episodes`` episodes with ``act(obs (1, 1, C, N, N)) -> int``."""
     core = FireCore(config, num_envs=1, seed=core_seed)
-    agent = ClockwiseAgent(config, policy_seed)
     acts, rets = [], []
     for _ in range(episodes):
         core.reset()
         ret = 0.0
         while not core.done[0]:
-            a = agent.act(core.observe()[0, 0])
+            a = act(core.observe(), core)
             acts.append(a)
             ret += core.step(np.array([[a]])).rewards[0, 0]
         rets.append(ret)
     return acts, rets
 
 
-def _run_batched(config, core_seed, policy_seed, episodes):
-    core = FireCore(config, num_envs=1, seed=core_seed)
-    policy = ClockwisePolicy(config, policy_seed)
-    acts, rets = [], []
-    for _ in range(episodes):
-        core.reset()
-        ret = 0.0
-        while not core.done[0]:
-            a = policy(core.observe(), core)
-            assert a.shape == (1, 1) and a.dtype == np.int64
-            acts.append(int(a[0, 0]))
-            ret += core.step(a).rewards[0, 0]
-        rets.append(ret)
-    return acts, rets
+def _batched_act(policy):
+    def act(obs, core):
+        a = policy(obs, core)
+        assert a.shape == (1, 1) and a.dtype == np.int64
+        return int(a[0, 0])
+    return act
 
 
 @pytest.mark.parametrize("n", [10, 14])
 def test_batched_b1_equals_single(n):
     cfg = FireConfig(grid_size=n)
-    single = _run_single(cfg, 11, 5, 20)
-    batched = _run_batched(cfg, 11, 5, 20)
+    agent = ClockwiseAgent(cfg, 5)
+    single = _play(cfg, 11, 20, lambda obs, core: agent.act(obs[0, 0]))
+    batched = _play(cfg, 11, 20, _batched_act(ClockwisePolicy(cfg, 5)))
     assert single == batched
     assert len(single[0]) > 200
 
