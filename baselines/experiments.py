@@ -17,6 +17,15 @@ ray`` submits each setting as a Ray task (1 CPU) to a running cluster
 (``--ray-address``, default ``auto``); the file layout is the same, so ``OUT`` must be
 a folder every node can write (a shared file system).
 
+Options: the grid runs the paper preset with the *implementation's* behaviour at every
+point where the paper's text and the authors' code differ (SPEC: the code produced the
+tables). For the simulator that means one change from ``FireConfig``'s defaults: the
+observation's dug plane is fed inverted (1 = *not* dug, ``invert_dug_plane=True``), as
+the authors' code fed it; the learner defaults already are the implementation's.
+``--set KEY=VALUE`` changes any ``FireConfig`` or ``LearnerConfig`` field for the whole
+grid (e.g. ``--set invert_dug_plane=false`` for the paper's described plane,
+``--set target_mode=masked``); the options are part of the grid's identity.
+
 Compact results, meant to be committed: ``OUT/results/<name>.json`` for every setting
 (per-seed means of the last episodes, rates, downsampled curves, wall time) and
 ``OUT/results/baseline_N<n>.json``. ``ffire report OUT`` turns them into tables and
@@ -59,20 +68,70 @@ class Setting:
 
 
 def grid(grid_sizes, demos, algos) -> list[Setting]:
-    """Every setting, cheapest first (10 x 10 before 14 x 14)."""
-    return [Setting(n, d, a) for n in grid_sizes for d in demos for a in algos]
+    """Every setting, in the order the demonstration amounts are given, then grid size.
+
+    The default order, 1000 then 100 then 0 demonstrations, runs the cheapest settings
+    first: learners without demonstrations wander until the fire burns out, 4-5x more
+    steps per episode.
+    """
+    return [Setting(n, d, a) for d in demos for n in grid_sizes for a in algos]
 
 
-def setting_config(setting: Setting, seeds: int, episodes: int,
+# the implementation's behaviour where it differs from FireConfig's defaults (SPEC §1)
+IMPLEMENTATION_OPTIONS = {"invert_dug_plane": True}
+_GRID_FIELDS = ("grid_size", "n_bulldozers", "target_rule", "head")  # set by the grid itself
+
+
+def grid_options(assignments: list[str] | None = None) -> dict:
+    """``{"fire": {...}, "learner": {...}}``: the implementation's options, then each
+    ``KEY=VALUE`` of ``assignments`` (VALUE read as JSON when it parses, e.g. ``false``,
+    ``0.01``; as a string otherwise). Unknown keys and bad values raise ``ValueError``."""
+    import dataclasses
+
+    from baselines.learner import LearnerConfig
+    from ffire_marl.config import FireConfig
+
+    fire_fields = {f.name for f in dataclasses.fields(FireConfig)}
+    learner_fields = {f.name for f in dataclasses.fields(LearnerConfig)}
+    fire, learner = dict(IMPLEMENTATION_OPTIONS), {}
+    for item in assignments or []:
+        key, sep, raw = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        if key in _GRID_FIELDS:
+            raise ValueError(f"--set {key}: the grid sets {key} itself (see --grid-sizes, --algos)")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        if key in fire_fields:
+            fire[key] = value
+        elif key in learner_fields:
+            learner[key] = value
+        else:
+            raise ValueError(f"--set {key}: not a FireConfig or LearnerConfig field")
+    try:  # validate now: the error names the field
+        FireConfig.from_dict(fire)
+        LearnerConfig.from_dict(learner)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"--set: {e}") from None
+    return {"fire": fire, "learner": learner}
+
+
+def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | None = None,
                    checkpoint_every: int = 500) -> dict:
-    """The ``ffire train`` run config of one setting (paper preset, implementation options)."""
+    """The ``ffire train`` run config of one setting (paper preset + ``options``, by
+    default :func:`grid_options`: the implementation's behaviour)."""
     from baselines.learner import LearnerConfig
     from baselines.runs import run_config
     from ffire_marl.config import FireConfig
 
+    options = grid_options() if options is None else options
     demos = (dict(source="generated", episodes=setting.demos, seeding="per run")
              if setting.demos > 0 else dict(source="none", episodes=0))
-    return run_config(FireConfig(grid_size=setting.grid_size), LearnerConfig.for_algo(setting.algo),
+    return run_config(FireConfig.from_dict(dict(options["fire"], grid_size=setting.grid_size)),
+                      LearnerConfig.for_algo(setting.algo, **options["learner"]),
                       list(range(seeds)), episodes, demos, checkpoint_every=checkpoint_every,
                       threads=1, workers=1, command=None)
 
@@ -145,8 +204,12 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
     return result
 
 
-def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, last: int) -> dict:
-    """The scripted baseline under the learners' protocol: ``seeds`` runs of ``episodes``."""
+def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, last: int,
+                         fire_options: dict | None = None) -> dict:
+    """The scripted baseline under the learners' protocol: ``seeds`` runs of ``episodes``.
+
+    (The scripted agent reads the simulator's state, not the observation, so options of
+    the observation do not change its result.)"""
     from baselines.baseline import run_baseline
     from baselines.train import derive_seed
     from baselines.checkpoint import write_json_atomic
@@ -155,7 +218,7 @@ def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, 
     path = Path(root) / RESULTS / f"baseline_N{grid_size}.json"
     if path.exists():
         return json.loads(path.read_text())
-    config = FireConfig(grid_size=grid_size)
+    config = FireConfig.from_dict(dict(fire_options or {}, grid_size=grid_size))
     t0 = time.perf_counter()
     parts = []
     for s in range(seeds):
@@ -185,12 +248,17 @@ def _episodes_done(root: Path, setting: Setting) -> int:
         return 0
 
 
+# grid folders written before options were recorded ran FireConfig's defaults
+_OPTIONS_BEFORE_V2 = {"fire": {}, "learner": {}}
+
+
 def _check_grid_file(root: Path, spec: dict) -> None:
     path = root / "grid.json"
     if path.exists():
         saved = json.loads(path.read_text())
-        same = {k: saved.get(k) for k in ("seeds", "episodes", "last")}
-        want = {k: spec[k] for k in ("seeds", "episodes", "last")}
+        keys = ("seeds", "episodes", "last", "options")
+        same = {k: saved.get(k, _OPTIONS_BEFORE_V2 if k == "options" else None) for k in keys}
+        want = {k: spec[k] for k in keys}
         if same != want:
             raise ValueError(f"{root} holds a grid run with {same}, not {want}; use another --out")
         spec = dict(saved, settings=sorted(set(saved["settings"]) | set(spec["settings"])),
@@ -202,20 +270,23 @@ def _check_grid_file(root: Path, spec: dict) -> None:
 
 
 def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int, last: int = 2500,
-              backend: str = "local", jobs: int = 2, ray_address: str | None = "auto",
-              progress: bool = True) -> list[dict]:
-    """Run every setting not yet finished under ``root``; returns their results."""
+              options: dict | None = None, backend: str = "local", jobs: int = 2,
+              ray_address: str | None = "auto", progress: bool = True) -> list[dict]:
+    """Run every setting not yet finished under ``root``; returns their results.
+
+    ``options``: :func:`grid_options` (default: the implementation's behaviour)."""
     from tqdm import tqdm
 
     root = Path(root)
-    spec = dict(format=GRID_FORMAT, seeds=seeds, episodes=episodes, last=last,
+    options = grid_options() if options is None else options
+    spec = dict(format=GRID_FORMAT, seeds=seeds, episodes=episodes, last=last, options=options,
                 settings=[s.name for s in settings], started=time.time())
     _check_grid_file(root, spec)
     t0 = time.perf_counter()
     for n in sorted({s.grid_size for s in settings}):
-        run_baseline_setting(root, n, seeds, episodes, last)
+        run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
     todo = [s for s in settings if not (root / RESULTS / f"{s.name}.json").exists()]
-    configs = {s: setting_config(s, seeds, episodes) for s in todo}
+    configs = {s: setting_config(s, seeds, episodes, options) for s in todo}
     results: dict[str, dict] = {}
     total = len(todo) * seeds * episodes
     bar = tqdm(total=total, disable=not progress, unit="ep", dynamic_ncols=True,
@@ -270,13 +341,19 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="folder of the grid run")
     parser.add_argument("--grid-sizes", type=positive_int, nargs="+", default=[10, 14])
-    parser.add_argument("--demos", type=int_at_least(0), nargs="+", default=[0, 100, 1000],
-                        help="demonstration episodes per run (default 0 100 1000)")
+    parser.add_argument("--demos", type=int_at_least(0), nargs="+", default=[1000, 100, 0],
+                        help="demonstration episodes per run, run in this order "
+                             "(default 1000 100 0: cheapest first)")
     parser.add_argument("--algos", nargs="+", choices=ALGOS, default=list(ALGOS))
     parser.add_argument("--seeds", type=positive_int, default=10, help="runs per setting (default 10)")
     parser.add_argument("--episodes", type=positive_int, default=10000, help="episodes per run")
     parser.add_argument("--last", type=positive_int, default=2500,
                         help="episodes at the end of each run that the tables average (default 2500)")
+    parser.add_argument("--set", dest="assignments", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="change a FireConfig or LearnerConfig field for every setting "
+                             "(repeatable); the default is the implementation's behaviour, "
+                             "invert_dug_plane=true (e.g. --set invert_dug_plane=false)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
                         help="local backend: settings trained at once (default: CPU count)")
@@ -287,8 +364,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     settings = grid(args.grid_sizes, args.demos, args.algos)
     try:
+        options = grid_options(args.assignments)
         results = reproduce(Path(args.out), settings, seeds=args.seeds, episodes=args.episodes,
-                            last=args.last, backend=args.backend, jobs=args.jobs,
+                            last=args.last, options=options, backend=args.backend, jobs=args.jobs,
                             ray_address=args.ray_address, progress=not args.no_progress)
     except ValueError as e:
         print(f"ffire reproduce: error: {e}", file=sys.stderr)

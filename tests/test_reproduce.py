@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from baselines import cli
-from baselines.experiments import RESULTS, Setting, grid, reproduce, summarize_episodes
+from baselines.experiments import (RESULTS, Setting, grid, grid_options, reproduce,
+                                   setting_config, summarize_episodes)
 from baselines.report import PAPER_MEANS, load_results, seed_stats, write_report
 
 TINY = dict(seeds=2, episodes=12, last=5)
@@ -119,3 +120,51 @@ def test_ray_backend_writes_the_same_results_as_local(tiny_grid, tmp_path):
         ray.shutdown()
     strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
     assert [strip(r) for r in got] == [strip(r) for r in results[:2]]
+
+
+def test_grid_options_default_to_the_implementation_and_take_assignments():
+    assert grid_options() == {"fire": {"invert_dug_plane": True}, "learner": {}}
+    got = grid_options(["invert_dug_plane=false", "target-mode=masked", "lr=0.01"])
+    assert got == {"fire": {"invert_dug_plane": False},
+                   "learner": {"target_mode": "masked", "lr": 0.01}}
+    cfg = setting_config(Setting(14, 100, "sarsa"), seeds=3, episodes=7, options=got)
+    assert cfg["fire_config"]["grid_size"] == 14 and not cfg["fire_config"]["invert_dug_plane"]
+    assert cfg["learner"]["target_mode"] == "masked" and cfg["learner"]["target_rule"] == "sarsa"
+
+
+@pytest.mark.parametrize("item, message", [
+    ("bogus=1", "bogus: not a FireConfig or LearnerConfig field"),
+    ("grid_size=12", "the grid sets grid_size itself"),
+    ("target_mode=sideways", "target_mode must be one of"),
+    ("lr", "KEY=VALUE"),
+])
+def test_grid_options_name_the_bad_assignment(item, message):
+    with pytest.raises(ValueError, match=message):
+        grid_options([item])
+
+
+def test_cli_reproduce_refuses_a_bad_option_before_writing(tmp_path, capsys):
+    out = tmp_path / "g"
+    assert cli.main(["reproduce", "--out", str(out), "--set", "bogus=1", "--no-progress"]) == 2
+    assert "bogus" in capsys.readouterr().err and not out.exists()
+
+
+def test_grid_with_other_options_is_refused_and_reported(tiny_grid, tmp_path):
+    root, settings, _ = tiny_grid
+    described = grid_options(["invert_dug_plane=false"])
+    with pytest.raises(ValueError, match="grid run"):
+        reproduce(root, settings, options=described, backend="local", progress=False, **TINY)
+    other = tmp_path / "described"
+    reproduce(other, settings[:1], options=described, backend="local", jobs=1, progress=False,
+              **TINY)
+    text = write_report(other, tmp_path / "docs").read_text()
+    assert "| `invert_dug_plane` | `false` **(differs)** | `true` |" in text
+    assert f"ffire reproduce --out {other} --set invert_dug_plane=false`" in text
+    # the default grid used the implementation's plane, and says so
+    text = write_report(root, tmp_path / "docs_default").read_text()
+    assert "| `invert_dug_plane` | `true` | `true` |" in text
+
+
+def test_grid_runs_demonstration_amounts_in_the_order_given():
+    names = [s.name for s in grid([10, 14], [1000, 0], ["q"])]
+    assert names == ["N10_d1000_q", "N14_d1000_q", "N10_d0_q", "N14_d0_q"]
