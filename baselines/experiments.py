@@ -120,9 +120,10 @@ def grid_options(assignments: list[str] | None = None) -> dict:
 
 
 def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | None = None,
-                   checkpoint_every: int = 500) -> dict:
+                   checkpoint_every: int = 500, workers: int = 1) -> dict:
     """The ``ffire train`` run config of one setting (paper preset + ``options``, by
-    default :func:`grid_options`: the implementation's behaviour)."""
+    default :func:`grid_options`: the implementation's behaviour), its seeds split over
+    ``workers`` processes."""
     from baselines.learner import LearnerConfig
     from baselines.runs import run_config
     from ffire_marl.config import FireConfig
@@ -133,7 +134,7 @@ def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | 
     return run_config(FireConfig.from_dict(dict(options["fire"], grid_size=setting.grid_size)),
                       LearnerConfig.for_algo(setting.algo, **options["learner"]),
                       list(range(seeds)), episodes, demos, checkpoint_every=checkpoint_every,
-                      threads=1, workers=1, command=None)
+                      threads=1, workers=workers, command=None)
 
 
 # --------------------------------------------------------------------------------------
@@ -271,10 +272,14 @@ def _check_grid_file(root: Path, spec: dict) -> None:
 
 def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int, last: int = 2500,
               options: dict | None = None, backend: str = "local", jobs: int = 2,
-              ray_address: str | None = "auto", progress: bool = True) -> list[dict]:
+              workers: int = 1, ray_address: str | None = "auto",
+              progress: bool = True) -> list[dict]:
     """Run every setting not yet finished under ``root``; returns their results.
 
-    ``options``: :func:`grid_options` (default: the implementation's behaviour)."""
+    ``options``: :func:`grid_options` (default: the implementation's behaviour).
+    ``workers``: processes per setting (its seeds split between them). It is part of
+    each setting's identity, not the grid's: a setting started with other workers is
+    refused, a finished one is kept whatever it used."""
     from tqdm import tqdm
 
     root = Path(root)
@@ -286,7 +291,7 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     for n in sorted({s.grid_size for s in settings}):
         run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
     todo = [s for s in settings if not (root / RESULTS / f"{s.name}.json").exists()]
-    configs = {s: setting_config(s, seeds, episodes, options) for s in todo}
+    configs = {s: setting_config(s, seeds, episodes, options, workers=workers) for s in todo}
     results: dict[str, dict] = {}
     total = len(todo) * seeds * episodes
     bar = tqdm(total=total, disable=not progress, unit="ep", dynamic_ncols=True,
@@ -296,7 +301,7 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
 
         if not ray.is_initialized():
             ray.init(address=ray_address)
-        remote = ray.remote(num_cpus=1)(run_setting)
+        remote = ray.remote(num_cpus=min(workers, seeds))(run_setting)
         pending = {remote.remote(str(root), s, configs[s], last): s for s in todo}
 
         def wait(timeout):
@@ -355,8 +360,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(repeatable); the default is the implementation's behaviour, "
                              "invert_dug_plane=true (e.g. --set invert_dug_plane=false)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
-    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
-                        help="local backend: settings trained at once (default: CPU count)")
+    parser.add_argument("--jobs", type=positive_int, default=None,
+                        help="local backend: settings trained at once (default: CPU count "
+                             "divided by --workers)")
+    parser.add_argument("--workers", type=positive_int, default=1,
+                        help="processes per setting, its seeds split between them (default 1; "
+                             "2 with --jobs 1 halves a setting's wall time on 2 cores, for "
+                             "settings too long for one sitting; changes float rounding)")
     parser.add_argument("--ray-address", default="auto", help="ray backend: cluster address")
     parser.add_argument("--no-progress", action="store_true")
 
@@ -365,8 +375,10 @@ def main(args: argparse.Namespace) -> int:
     settings = grid(args.grid_sizes, args.demos, args.algos)
     try:
         options = grid_options(args.assignments)
+        jobs = args.jobs or max(1, (os.cpu_count() or 1) // args.workers)
         results = reproduce(Path(args.out), settings, seeds=args.seeds, episodes=args.episodes,
-                            last=args.last, options=options, backend=args.backend, jobs=args.jobs,
+                            last=args.last, options=options, backend=args.backend, jobs=jobs,
+                            workers=args.workers,
                             ray_address=args.ray_address, progress=not args.no_progress)
     except ValueError as e:
         print(f"ffire reproduce: error: {e}", file=sys.stderr)

@@ -168,3 +168,14 @@ def test_grid_with_other_options_is_refused_and_reported(tiny_grid, tmp_path):
 def test_grid_runs_demonstration_amounts_in_the_order_given():
     names = [s.name for s in grid([10, 14], [1000, 0], ["q"])]
     assert names == ["N10_d1000_q", "N14_d1000_q", "N10_d0_q", "N14_d0_q"]
+
+
+def test_a_setting_can_use_two_worker_processes(tmp_path):
+    settings = grid([10], [3], ["sarsa"])
+    root = tmp_path / "w2"
+    (r,) = reproduce(root, settings, workers=2, jobs=1, backend="local", progress=False, **TINY)
+    cfg = json.loads((root / "settings" / r["setting"] / "config.json").read_text())
+    assert cfg["workers"] == 2 and len(r["final_mean"]) == 2
+    # a finished setting is kept whatever workers a later invocation asks for
+    assert reproduce(root, settings, workers=1, jobs=1, backend="local", progress=False,
+                     **TINY) == [r]
