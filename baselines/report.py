@@ -133,6 +133,27 @@ def headline_claims(results: dict) -> list[str]:
     return lines
 
 
+def curve_summary(results: dict) -> list[str]:
+    """Per learner setting: where the mean curve peaks and how far it falls after.
+
+    A mean over the last 2500 episodes hides whether a learner is still improving,
+    stable, or decaying from an earlier peak, which the investigation needs to know.
+    Uses the stored block means (``curve_block`` episodes each), averaged over seeds.
+    """
+    rows = ["| setting | peak of the mean curve | at episode | last 2500 episodes | "
+            "fall from the peak | seeds below 0 at the end |", "|---|---|---|---|---|---|"]
+    for name, r in sorted(results.items()):
+        if r["kind"] != "learner":
+            continue
+        c = np.asarray(r["curve"], dtype=np.float64).mean(0)
+        k = int(np.argmax(c))
+        final = float(np.mean(r["final_mean"]))
+        below = sum(m < 0 for m in r["final_mean"])
+        rows.append(f"| `{name}` | {c[k]:.0f} | {(k + 1) * r['curve_block']} | {final:.0f} | "
+                    f"{c[k] - final:.0f} | {below} of {len(r['final_mean'])} |")
+    return rows if len(rows) > 2 else ["No learner setting has run yet."]
+
+
 def figure(results: dict, path: Path, smooth: int = 2) -> None:
     """Fig. 4: 2 rows (grid sizes) x 3 columns (demonstrations), mean ± sd over seeds."""
     import matplotlib
@@ -257,6 +278,12 @@ def write_report(root: Path, docs: Path) -> Path:
     lines += ["## Fig. 4", "",
               "Mean ± sd over seeds of 50-episode means, smoothed over 100 episodes; the dashed "
               "line is the baseline. ![Fig. 4](figures/fig4.png)", ""]
+    lines += ["## Learning curves in numbers", "",
+              "The mean curve over seeds in blocks of "
+              f"{any_r['curve_block']} episodes: its highest block, where it is, and how far "
+              "the last-2500 mean lies below it (a large fall means a learner that decays "
+              "late, so its table entry depends on when the run stops).", "",
+              *curve_summary(results), ""]
     lines += ["## Where the paper's mean falls outside our 95 % interval", ""]
     if all_outside:
         lines.append("Settings: " + ", ".join(f"`{s}`" for s in all_outside) + ".")

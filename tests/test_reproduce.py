@@ -179,3 +179,13 @@ def test_a_setting_can_use_two_worker_processes(tmp_path):
     # a finished setting is kept whatever workers a later invocation asks for
     assert reproduce(root, settings, workers=1, jobs=1, backend="local", progress=False,
                      **TINY) == [r]
+
+
+def test_curve_summary_finds_the_peak_and_the_fall():
+    from baselines.report import curve_summary
+
+    r = dict(kind="learner", curve_block=10, final_mean=[100.0, -50.0],
+             curve=[[0.0, 300.0, 100.0], [0.0, 100.0, -50.0]])
+    (header, rule, row) = curve_summary({"N10_d0_q": r})
+    # mean curve [0, 200, 25]: peak 200 in the 2nd block (episode 20), final 25
+    assert row == "| `N10_d0_q` | 200 | 20 | 25 | 175 | 1 of 2 |"
