@@ -253,7 +253,8 @@ def _episodes_done(root: Path, setting: Setting) -> int:
 _OPTIONS_BEFORE_V2 = {"fire": {}, "learner": {}}
 
 
-def _check_grid_file(root: Path, spec: dict) -> None:
+def _check_grid_file(root: Path, spec: dict) -> dict:
+    """The grid file's content after this invocation; refuses another protocol/options."""
     path = root / "grid.json"
     if path.exists():
         saved = json.loads(path.read_text())
@@ -264,10 +265,39 @@ def _check_grid_file(root: Path, spec: dict) -> None:
             raise ValueError(f"{root} holds a grid run with {same}, not {want}; use another --out")
         spec = dict(saved, settings=sorted(set(saved["settings"]) | set(spec["settings"])),
                     started=saved.get("started"))
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("grid.json.tmp")
-    tmp.write_text(json.dumps(spec, indent=2) + "\n")
-    os.replace(tmp, path)
+    return spec
+
+
+def _check_finished(root: Path, settings: list[Setting], seeds: int, episodes: int, last: int,
+                    options: dict) -> None:
+    """Refuse result files (say, copied in from another grid) that another protocol or
+    other options produced: a finished setting is skipped, so it must be this grid's."""
+    from baselines.runs import config_diff
+    from ffire_marl.config import FireConfig
+
+    want = {}
+    for s in settings:
+        cfg = setting_config(s, seeds, episodes, options)
+        want[s.name] = dict(fire_config=cfg["fire_config"], learner=cfg["learner"])
+    for n in {s.grid_size for s in settings}:
+        fire = FireConfig.from_dict(dict(options["fire"], grid_size=n)).to_dict()
+        want[f"baseline_N{n}"] = dict(fire_config=fire)
+    for name, expected in want.items():
+        path = root / RESULTS / f"{name}.json"
+        if not path.exists():
+            continue
+        try:
+            r = json.loads(path.read_text())
+        except ValueError as e:
+            raise ValueError(f"{path}: not a result file ({e}); delete it to rerun the setting") from None
+        got = {k: r.get(k) for k in expected}
+        diff = config_diff(got, expected)
+        protocol = (r.get("episodes"), len(r.get("final_mean", [])), r.get("last"))
+        if protocol != (episodes, seeds, last):
+            diff.append(f"(episodes, seeds, last) {protocol} != {(episodes, seeds, last)}")
+        if diff:
+            raise ValueError(f"{path} was produced with other options: " + "; ".join(diff)
+                             + " (move it away to rerun the setting)")
 
 
 def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int, last: int = 2500,
@@ -282,11 +312,16 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     refused, a finished one is kept whatever it used."""
     from tqdm import tqdm
 
+    from baselines.checkpoint import write_json_atomic
+
     root = Path(root)
     options = grid_options() if options is None else options
     spec = dict(format=GRID_FORMAT, seeds=seeds, episodes=episodes, last=last, options=options,
                 settings=[s.name for s in settings], started=time.time())
-    _check_grid_file(root, spec)
+    spec = _check_grid_file(root, spec)
+    _check_finished(root, settings, seeds, episodes, last, options)
+    root.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(root / "grid.json", spec)  # only once every check has passed
     t0 = time.perf_counter()
     for n in sorted({s.grid_size for s in settings}):
         run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
@@ -339,7 +374,7 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     grid_path = root / "grid.json"
     g = json.loads(grid_path.read_text())
     g["wall_s_sessions"] = g.get("wall_s_sessions", []) + [round(wall, 1)]
-    grid_path.write_text(json.dumps(g, indent=2) + "\n")
+    write_json_atomic(grid_path, g)
     return [json.loads((root / RESULTS / f"{s.name}.json").read_text()) for s in settings]
 
 

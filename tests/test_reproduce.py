@@ -189,3 +189,17 @@ def test_curve_summary_finds_the_peak_and_the_fall():
     (header, rule, row) = curve_summary({"N10_d0_q": r})
     # mean curve [0, 200, 25]: peak 200 in the 2nd block (episode 20), final 25
     assert row == "| `N10_d0_q` | 200 | 20 | 25 | 175 | 1 of 2 |"
+
+
+def test_a_result_copied_in_from_another_variant_is_refused(tiny_grid, tmp_path):
+    import shutil
+
+    root, settings, _ = tiny_grid
+    other = tmp_path / "mixed"
+    (other / RESULTS).mkdir(parents=True)
+    shutil.copy2(root / RESULTS / f"{settings[0].name}.json", other / RESULTS)
+    described = grid_options(["invert_dug_plane=false"])
+    with pytest.raises(ValueError, match="invert_dug_plane: True != False"):
+        reproduce(other, settings, options=described, backend="local", progress=False, **TINY)
+    with pytest.raises(ValueError, match=r"\(episodes, seeds, last\)"):
+        reproduce(other, settings, backend="local", progress=False, seeds=2, episodes=12, last=4)
