@@ -261,15 +261,18 @@ class StackedLearner:
         return self.net.q_values(self.online, x).argmax(dim=2).numpy()
 
     # -- learning --------------------------------------------------------------------------
-    def td_targets(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(y (R, m), Q_target(s, ·) (R, m, A) or None) for a gathered batch."""
+    def td_targets(self, batch: Batch,
+                   target: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(y (R, m), Q_target(s, ·) (R, m, A) or None) for a gathered batch; ``target``:
+        the target parameters of the batch's runs (default: all of them)."""
         cfg = self.config
         m = batch.size
+        target = self.target if target is None else target
         if cfg.target_mode == "full":
-            qt = self.net.q_values(self.target, batch.x)  # s and s' in one pass
+            qt = self.net.q_values(target, batch.x)  # s and s' in one pass
             qt_s, qt_s2 = qt[:, :m], qt[:, m:]
         else:
-            qt_s, qt_s2 = None, self.net.q_values(self.target, batch.s2)
+            qt_s, qt_s2 = None, self.net.q_values(target, batch.s2)
         if cfg.target_rule == "q":
             boot = qt_s2.amax(dim=2)
         else:
@@ -290,11 +293,22 @@ class StackedLearner:
         return torch.zeros_like(q).scatter_(2, ai, diff.unsqueeze(2))
 
     def update(self, batch: Batch, mask: np.ndarray) -> None:
-        """One minibatch step for the runs in ``mask`` (other runs are left untouched)."""
-        y, qt_s = self.td_targets(batch)
-        q, cache = self.net.forward(self.online, batch.s)
-        gq = self.loss_grad_q(q, y, qt_s, batch.a)
-        self.net.backward(self.online, cache, gq, out=self.grad)
+        """One minibatch step for the runs in ``mask`` (other runs are left untouched).
+
+        The gradient is computed only over :func:`run_segments` of the stack, so runs
+        that have finished (or not started) training cost nothing: at the end of a
+        setting a few slow seeds otherwise pay for all R. Each segment is a *view* of
+        the stacked tensors, and a batched product over a view of two or more runs
+        rounds exactly as over the whole stack (``tests/test_learner.py`` checks this
+        bit for bit), so the results are those of the full computation.
+        """
+        for lo, hi in run_segments(mask):
+            rows = slice(lo, hi)
+            online, part = self.online[rows], batch.rows(lo, hi)
+            y, qt_s = self.td_targets(part, self.target[rows])
+            q, cache = self.net.forward(online, part.s)
+            gq = self.loss_grad_q(q, y, qt_s, part.a)
+            self.net.backward(online, cache, gq, out=self.grad[rows])
         self.adam.step(self.grad, mask)
 
     def refresh_target(self, mask: np.ndarray | None = None) -> None:
@@ -317,6 +331,46 @@ class StackedLearner:
         self.target.copy_(d["target"])
         self.adam.load_state_dict(d["adam"])
         self.target_refreshes[:] = np.asarray(d["target_refreshes"])
+
+
+# one more torch call sequence costs about as much as two more runs in a call (measured
+# with benchmarks/train_speed.py): beyond that, a split is not worth it
+_SEGMENT_COST_IN_RUNS = 2
+
+
+def run_segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous ranges ``[lo, hi)`` of runs that cover every run in ``mask``.
+
+    Each range holds at least two runs: torch computes a batch of one with other
+    kernels for the dueling head, which round differently (a range of two or more rounds
+    as the whole stack does). Ranges cost a fixed overhead each, so the whole stack is
+    returned when the split would not be cheaper.
+    """
+    mask = np.asarray(mask, np.bool_)
+    R = len(mask)
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return []
+    if len(idx) == R or R <= 2:
+        return [(0, R)]
+    runs_of_active: list[list[int]] = []
+    for i in map(int, idx):
+        if runs_of_active and i == runs_of_active[-1][1]:
+            runs_of_active[-1][1] = i + 1
+        else:
+            runs_of_active.append([i, i + 1])
+    segments: list[list[int]] = []
+    for lo, hi in runs_of_active:
+        if hi - lo == 1:  # widen a lone run by a neighbour (its rows are computed, unused)
+            lo, hi = (lo, hi + 1) if hi < R else (lo - 1, hi)
+        if segments and lo - segments[-1][1] <= _SEGMENT_COST_IN_RUNS:  # bridging is cheaper
+            segments[-1][1] = max(segments[-1][1], hi)
+        else:
+            segments.append([lo, hi])
+    cost = sum(hi - lo for lo, hi in segments) + _SEGMENT_COST_IN_RUNS * (len(segments) - 1)
+    if cost >= R:
+        return [(0, R)]
+    return [(lo, hi) for lo, hi in segments]
 
 
 def _torch_seed(seed_words) -> int:

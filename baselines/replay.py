@@ -27,6 +27,8 @@ Randomness: :class:`RunStreams` gives every run its own counter-based stream
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 import torch
@@ -280,6 +282,20 @@ class StackedReplay:
             getattr(self, k)[:, :v.shape[1]] = v
 
 
+@dataclass
+class BatchRows:
+    """The rows of runs ``[lo, hi)`` of a :class:`Batch`: views, no copies."""
+
+    size: int
+    x: torch.Tensor
+    s: torch.Tensor
+    s2: torch.Tensor
+    a: torch.Tensor
+    r: torch.Tensor
+    a2: torch.Tensor
+    nd: torch.Tensor
+
+
 class Batch:
     """Preallocated minibatch tensors for R runs (numpy views share the memory).
 
@@ -304,3 +320,11 @@ class Batch:
         self.a2 = torch.from_numpy(self.a2_np)
         self.d = torch.from_numpy(self.d_np)
         self.nd = torch.from_numpy(self.nd_np)
+
+    def rows(self, lo: int, hi: int) -> "Batch | BatchRows":
+        """Runs ``[lo, hi)`` of this batch (the batch itself when that is all of it)."""
+        if lo == 0 and hi == self.x.shape[0]:
+            return self
+        sl = slice(lo, hi)
+        return BatchRows(self.size, self.x[sl], self.s[sl], self.s2[sl], self.a[sl], self.r[sl],
+                         self.a2[sl], self.nd[sl])

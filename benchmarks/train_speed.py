@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import time
 from pathlib import Path
 
@@ -106,6 +107,37 @@ def reference_updates_per_s(algo: str, seconds: float, D: int = 300) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def update_time_by_active_runs(algo: str, R: int = 10, D: int = 300, reps: int = 200) -> dict:
+    """Seconds per update with k of R runs training (the last k), best of ``reps``: the
+    segments the learner computes vs the whole stack (how it was computed before)."""
+    import baselines.learner as learner_mod
+
+    cfg = LearnerConfig.for_algo(algo)
+    learner = StackedLearner(cfg, R, D, init_seeds=list(range(R)))
+    rp = _replay(R, D, T=2000)
+    batch = Batch(R, cfg.batch_size, D)
+    rp.sample_into(RunStreams(range(R)), np.ones(R, np.bool_), batch)
+    whole = lambda mask: [(0, len(mask))]  # noqa: E731
+    out = {}
+    for k in (R, R // 2, 2, 1):
+        mask = np.arange(R) >= R - k
+        best = {}
+        for name, segments in (("segments", learner_mod.run_segments), ("whole", whole)):
+            learner_mod.run_segments, saved = segments, learner_mod.run_segments
+            try:
+                learner.update(batch, mask)
+                t_best = math.inf
+                for _ in range(reps):
+                    t0 = time.perf_counter()
+                    learner.update(batch, mask)
+                    t_best = min(t_best, time.perf_counter() - t0)
+            finally:
+                learner_mod.run_segments = saved
+            best[name] = t_best
+        out[k] = best
+    return out
+
+
 def loop_steps_per_s(algo: str, R: int, seconds: float, demos: int) -> float:
     """Env steps/s (= updates/s) of the whole training loop with R stacked runs."""
     tr = Trainer(FireConfig(), LearnerConfig.for_algo(algo), list(range(R)), 10**6, demos=demos)
@@ -144,6 +176,11 @@ def main() -> None:
         ups = stacked_updates_per_s(args.algo, R, args.seconds)
         print(f"  stacked learner R={R:<4d}               {ups:10.0f} updates/s  "
               f"({ups / ref:5.1f}x the reference)")
+    print("  one update, k of 10 runs training (best of 200; 'whole' = every run computed, "
+          "as before segments):")
+    for k, t in update_time_by_active_runs(args.algo).items():
+        print(f"    k={k:<2d} segments {t['segments'] * 1e6:7.0f} us, whole stack "
+              f"{t['whole'] * 1e6:7.0f} us  (x{t['whole'] / t['segments']:4.2f})")
     sps10 = loop_steps_per_s(args.algo, 10, args.seconds * 2, demos=100)
     sps5 = loop_steps_per_s(args.algo, 5, args.seconds * 2, demos=100)
     print(f"  whole training loop (env + act + replay + update), 1 process: "

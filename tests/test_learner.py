@@ -139,6 +139,56 @@ def test_stacked_update_equals_separate_updates(algo):
     assert not torch.equal(stacked.online, stacked.target)
 
 
+@pytest.mark.parametrize("grid", [10, 14])
+@pytest.mark.parametrize("algo", list(ALGOS))
+def test_updating_segments_rounds_exactly_as_the_whole_stack(algo, grid, monkeypatch):
+    """A partial mask computes only segments of the stack (views), and that must give
+    the very bits the whole-stack computation gives, or results would depend on which
+    runs are still training."""
+    import baselines.learner as learner_mod
+
+    R, D, m = 10, 3 * grid * grid, 32
+    masks = np.random.default_rng(grid).random((8, R)) < 0.3
+    masks[0] = False
+    masks[0, [3, 9]] = True  # two lone runs, the last at the edge
+    masks[1] = np.arange(R) == 0
+    for target_mode in ("full", "masked"):
+        out = []
+        for split in (True, False):
+            if not split:
+                monkeypatch.setattr(learner_mod, "run_segments",
+                                    lambda mask: [(0, len(mask))] if np.any(mask) else [])
+            cfg = LearnerConfig.for_algo(algo, target_mode=target_mode)
+            lr = StackedLearner(cfg, R, D, init_seeds=list(range(R)))
+            lr.target.add_(0.05)
+            for step, mask in enumerate(masks):
+                lr.update(_random_batch(R, m, D, step), mask)
+            out.append((lr.online.clone(), lr.adam.m.clone(), lr.adam.v.clone()))
+            monkeypatch.undo()
+        for a, b in zip(*out):
+            assert torch.equal(a, b)
+
+
+def test_run_segments_cover_the_mask_with_ranges_of_two_or_more():
+    from baselines.learner import run_segments
+
+    rng = np.random.default_rng(0)
+    assert run_segments(np.zeros(10, bool)) == []
+    assert run_segments(np.ones(10, bool)) == [(0, 10)]
+    assert run_segments(np.eye(10, dtype=bool)[9]) == [(8, 10)]
+    assert run_segments(np.eye(10, dtype=bool)[0] | np.eye(10, dtype=bool)[9]) == [(0, 2), (8, 10)]
+    for _ in range(300):
+        R = int(rng.integers(1, 16))
+        mask = rng.random(R) < rng.random()
+        segs = run_segments(mask)
+        covered = np.zeros(R, bool)
+        for lo, hi in segs:
+            assert 0 <= lo < hi <= R and (hi - lo >= 2 or R == 1)
+            covered[lo:hi] = True
+        assert np.all(covered[mask])
+        assert all(a[1] < b[0] for a, b in zip(segs, segs[1:]))  # sorted, disjoint
+
+
 def test_masked_runs_are_untouched():
     cfg = LearnerConfig.for_algo("dueling-q")
     lr = StackedLearner(cfg, 3, 10, init_seeds=[0, 1, 2])

@@ -104,6 +104,27 @@ def test_runs_stop_after_their_episodes():
     assert np.all(steps == [sum(x[3] for x in rows if x[0] == r) for r in range(3)])
 
 
+def test_training_only_the_runs_still_playing_changes_no_result(monkeypatch):
+    """Runs end at different times; computing only their segments of the stack gives
+    the same episodes and weights, bit for bit, as computing every run each step."""
+    import baselines.learner as learner_mod
+
+    def train():
+        tr = Trainer(FireConfig(invert_dug_plane=True), LearnerConfig.for_algo("dueling-q"),
+                     [0, 1, 2, 3], episodes=4, demos=3)
+        rows = []
+        while not tr.finished:
+            rows += tr.step()
+        return rows, tr.learner.online.clone(), tr.env_steps.copy()
+
+    rows, online, steps = train()
+    assert len(set(steps)) > 1  # the runs did finish at different steps
+    monkeypatch.setattr(learner_mod, "run_segments",
+                        lambda mask: [(0, len(mask))] if np.any(mask) else [])
+    full_rows, full_online, _ = train()
+    assert rows == full_rows and torch.equal(online, full_online)
+
+
 # --------------------------------------------------------------------------------------
 # CLI: determinism, resume after SIGKILL
 # --------------------------------------------------------------------------------------
