@@ -143,11 +143,18 @@ def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | 
 def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarray,
                        died: np.ndarray, contained: np.ndarray, episodes: int,
                        last: int = 2500) -> dict:
-    """Per-seed means of the last ``last`` episodes and downsampled curves."""
+    """Per-seed means of the last ``last`` episodes and downsampled curves.
+
+    Also the statistics the paper's tables print beside the mean (their "Std. Dev." and
+    "Best Reward", which fit the baseline only this way): the mean over seeds of each of
+    the last ``last`` episodes is a curve; ``curve_sd`` is its standard deviation over
+    those episodes and ``curve_best`` its maximum.
+    """
     last = min(last, episodes)
     block = max(1, episodes // CURVE_POINTS)
     out = dict(last=last, curve_block=block, seeds=[], final_mean=[], final_death_rate=[],
                final_containment_rate=[], curve=[])
+    tails = []
     for s in np.unique(seeds):
         sel = seeds == s
         order = np.argsort(episode[sel], kind="stable")
@@ -156,10 +163,14 @@ def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarr
             raise ValueError(f"seed {int(s)} has {len(r)} episodes, expected {episodes}")
         out["seeds"].append(int(s))
         out["final_mean"].append(float(r[-last:].mean()))
+        tails.append(r[-last:])
         out["final_death_rate"].append(float(d[-last:].mean()))
         out["final_containment_rate"].append(float(c[-last:].mean()))
         n_blocks = episodes // block
         out["curve"].append([round(float(x), 2) for x in r[: n_blocks * block].reshape(n_blocks, block).mean(1)])
+    mean_curve = np.mean(tails, axis=0)
+    out["curve_sd"] = float(mean_curve.std())
+    out["curve_best"] = float(mean_curve.max())
     return out
 
 

@@ -36,6 +36,24 @@ PAPER_MEANS = {
     (14, 1000): {"q": -459, "sarsa": 1057, "dueling-q": 522, "dueling-sarsa": 1713},
 }
 PAPER_BASELINE = {10: 1129, 14: 1152}
+# The tables' "Std. Dev." and "Best Reward": the standard deviation and maximum over the
+# last 2500 episodes of the mean over runs of each episode (only that reading fits the
+# baseline's 80 and 1387: see experiments.summarize_episodes). Table VI's Q-network
+# "best" of 169 is below its own mean of 652; it is printed as published.
+PAPER_CURVE_SD_BEST = {
+    (10, 0): {"baseline": (80, 1387), "q": (283, 715), "sarsa": (240, 563),
+              "dueling-q": (352, 1335), "dueling-sarsa": (296, 582)},
+    (10, 100): {"baseline": (80, 1387), "q": (357, 1758), "sarsa": (237, 1292),
+                "dueling-q": (378, 1535), "dueling-sarsa": (162, 1312)},
+    (10, 1000): {"baseline": (80, 1387), "q": (343, 1696), "sarsa": (108, 1748),
+                 "dueling-q": (276, 1826), "dueling-sarsa": (83, 1860)},
+    (14, 0): {"baseline": (125, 1513), "q": (144, -139), "sarsa": (116, -92),
+              "dueling-q": (335, 349), "dueling-sarsa": (134, -44)},
+    (14, 100): {"baseline": (125, 1513), "q": (418, 169), "sarsa": (257, 1275),
+                "dueling-q": (404, 1748), "dueling-sarsa": (224, 1249)},
+    (14, 1000): {"baseline": (125, 1513), "q": (253, 411), "sarsa": (316, 1626),
+                 "dueling-q": (406, 1534), "dueling-sarsa": (108, 1846)},
+}
 NOTES = "reproduction_notes.md"  # hand-written investigation, included when present
 
 
@@ -68,29 +86,34 @@ def _fmt(x: float) -> str:
 
 
 def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
-    """One paper table as Markdown; also the settings whose paper mean is outside our CI."""
-    rows = ["| Algorithm | ours: mean | sd | best run | 95 % CI | paper | paper in CI |",
-            "|---|---|---|---|---|---|---|"]
+    """One paper table as Markdown; also the settings whose paper mean is outside our CI.
+
+    Columns: our mean over seeds with its 95 % CI beside the paper's mean; the spread
+    over seeds and the best seed (what the CI rests on); then the paper's own
+    "Std. Dev." / "Best Reward" statistics of the mean curve, ours beside theirs.
+    """
+    rows = ["| Algorithm | ours: mean | 95 % CI | paper | paper in CI | sd over seeds | best seed "
+            "| curve sd: ours / paper | curve best: ours / paper |",
+            "|---|---|---|---|---|---|---|---|---|"]
     outside = []
-    base = results.get(f"baseline_N{n}")
-    if base:
-        s = seed_stats(base["final_mean"])
-        p = PAPER_BASELINE[n]
-        inside = s["ci_low"] <= p <= s["ci_high"]
-        rows.append(f"| Baseline | {s['mean']:.1f} | {_fmt(s['sd'])} | {s['best']:.0f} | "
-                    f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | {'yes' if inside else '**no**'} |")
-    for algo, label in ALGO_LABELS.items():
-        r = results.get(f"N{n}_d{demos}_{algo}")
-        p = PAPER_MEANS[(n, demos)][algo]
+    paper_curve = PAPER_CURVE_SD_BEST[(n, demos)]
+    entries = [("baseline", "Baseline", results.get(f"baseline_N{n}"), PAPER_BASELINE[n])]
+    entries += [(algo, label, results.get(f"N{n}_d{demos}_{algo}"), PAPER_MEANS[(n, demos)][algo])
+                for algo, label in ALGO_LABELS.items()]
+    for key, label, r, p in entries:
+        sd_p, best_p = paper_curve[key]
         if r is None:
-            rows.append(f"| {label} | not run | | | | {p} | |")
+            rows.append(f"| {label} | not run | | {p} | | | | – / {sd_p} | – / {best_p} |")
             continue
         s = seed_stats(r["final_mean"])
         inside = s["ci_low"] <= p <= s["ci_high"]
-        if not inside:
+        if not inside and key != "baseline":
             outside.append(r["setting"])
-        rows.append(f"| {label} | {s['mean']:.0f} | {_fmt(s['sd'])} | {s['best']:.0f} | "
-                    f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | {'yes' if inside else '**no**'} |")
+        mean = f"{s['mean']:.1f}" if key == "baseline" else f"{s['mean']:.0f}"
+        rows.append(f"| {label} | {mean} | [{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | "
+                    f"{'yes' if inside else '**no**'} | {_fmt(s['sd'])} | {s['best']:.0f} | "
+                    f"{_fmt(r.get('curve_sd', float('nan')))} / {sd_p} | "
+                    f"{_fmt(r.get('curve_best', float('nan')))} / {best_p} |")
     return "\n".join(rows), outside
 
 
@@ -270,6 +293,14 @@ def write_report(root: Path, docs: Path) -> Path:
         *headline_claims(results),
         "",
     ]
+    lines += ["## How to read the tables", "",
+              "Each table: our mean over seeds (each seed's mean of its last episodes) with "
+              "its 95 % Student-t interval beside the paper's mean; the spread over seeds "
+              "and the best seed; then the statistics the paper prints beside its means, "
+              "ours computed its way: the mean over seeds of each of the last episodes is a "
+              "curve, and the paper's \"Std. Dev.\" and \"Best Reward\" are that curve's "
+              "standard deviation and maximum (the only reading that fits its baseline rows: "
+              "80 and 1387 on 10×10, ours 91 and 1364).", ""]
     all_outside = []
     for (n, demos), num in TABLE_NUMBERS.items():
         md, outside = table(results, n, demos)

@@ -30,6 +30,8 @@ def test_summary_takes_per_seed_means_of_the_last_episodes():
     flags = np.zeros(8, bool)
     s = summarize_episodes(seeds, episode, returns, flags, flags, episodes=4, last=2)
     assert s["final_mean"] == [3.5, 35.0]  # episodes 2 and 3 of each seed
+    # the paper's statistics: the mean over seeds of episodes 2 and 3 is [16.5, 22]
+    assert s["curve_sd"] == pytest.approx(2.75) and s["curve_best"] == 22.0
     with pytest.raises(ValueError, match="seed 0 has 4 episodes, expected 5"):
         summarize_episodes(seeds, episode, returns, flags, flags, episodes=5, last=2)
 
@@ -94,6 +96,8 @@ def test_report_has_every_table_the_paper_values_and_the_figure(tiny_grid, tmp_p
     q = seed_stats(results["N10_d0_q"]["final_mean"])
     assert f"| Q-Network | {q['mean']:.0f} |" in text and f"| {PAPER_MEANS[(10, 0)]['q']} |" in text
     assert "| Q-Network | not run |" in text  # 14x14 was not in the tiny grid
+    base = results["baseline_N10"]  # the paper's curve statistics beside ours
+    assert f"| {base['curve_sd']:.0f} / 80 | {base['curve_best']:.0f} / 1387 |" in text
     assert (docs / "figures" / "fig4.png").stat().st_size > 10_000
     assert sorted(p.name for p in (docs / "results").glob("*.json")) == sorted(
         f"{n}.json" for n in results)
