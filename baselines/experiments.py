@@ -119,6 +119,13 @@ def grid_options(assignments: list[str] | None = None) -> dict:
     return {"fire": fire, "learner": learner}
 
 
+def fire_config(fire_options: dict, grid_size: int):
+    """The grid's ``FireConfig`` on ``grid_size`` x ``grid_size`` (learners and baseline)."""
+    from ffire_marl.config import FireConfig
+
+    return FireConfig.from_dict(dict(fire_options, grid_size=grid_size))
+
+
 def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | None = None,
                    checkpoint_every: int = 500, workers: int = 1) -> dict:
     """The ``ffire train`` run config of one setting (paper preset + ``options``, by
@@ -126,12 +133,11 @@ def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | 
     ``workers`` processes."""
     from baselines.learner import LearnerConfig
     from baselines.runs import run_config
-    from ffire_marl.config import FireConfig
 
     options = grid_options() if options is None else options
     demos = (dict(source="generated", episodes=setting.demos, seeding="per run")
              if setting.demos > 0 else dict(source="none", episodes=0))
-    return run_config(FireConfig.from_dict(dict(options["fire"], grid_size=setting.grid_size)),
+    return run_config(fire_config(options["fire"], setting.grid_size),
                       LearnerConfig.for_algo(setting.algo, **options["learner"]),
                       list(range(seeds)), episodes, demos, checkpoint_every=checkpoint_every,
                       threads=1, workers=workers, command=None)
@@ -225,12 +231,11 @@ def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, 
     from baselines.baseline import run_baseline
     from baselines.train import derive_seed
     from baselines.checkpoint import write_json_atomic
-    from ffire_marl.config import FireConfig
 
     path = Path(root) / RESULTS / f"baseline_N{grid_size}.json"
     if path.exists():
         return json.loads(path.read_text())
-    config = FireConfig.from_dict(dict(fire_options or {}, grid_size=grid_size))
+    config = fire_config(fire_options or {}, grid_size)
     t0 = time.perf_counter()
     parts = []
     for s in range(seeds):
@@ -279,20 +284,17 @@ def _check_grid_file(root: Path, spec: dict) -> dict:
     return spec
 
 
-def _check_finished(root: Path, settings: list[Setting], seeds: int, episodes: int, last: int,
-                    options: dict) -> None:
+def _check_finished(root: Path, configs: dict, seeds: int, episodes: int, last: int,
+                    fire_options: dict) -> None:
     """Refuse result files (say, copied in from another grid) that another protocol or
-    other options produced: a finished setting is skipped, so it must be this grid's."""
+    other options produced: a finished setting is skipped, so it must be this grid's.
+    ``configs``: the run config of every setting of the grid."""
     from baselines.runs import config_diff
-    from ffire_marl.config import FireConfig
 
-    want = {}
-    for s in settings:
-        cfg = setting_config(s, seeds, episodes, options)
-        want[s.name] = dict(fire_config=cfg["fire_config"], learner=cfg["learner"])
-    for n in {s.grid_size for s in settings}:
-        fire = FireConfig.from_dict(dict(options["fire"], grid_size=n)).to_dict()
-        want[f"baseline_N{n}"] = dict(fire_config=fire)
+    want = {s.name: dict(fire_config=cfg["fire_config"], learner=cfg["learner"])
+            for s, cfg in configs.items()}
+    for n in {s.grid_size for s in configs}:
+        want[f"baseline_N{n}"] = dict(fire_config=fire_config(fire_options, n).to_dict())
     for name, expected in want.items():
         path = root / RESULTS / f"{name}.json"
         if not path.exists():
@@ -330,14 +332,14 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     spec = dict(format=GRID_FORMAT, seeds=seeds, episodes=episodes, last=last, options=options,
                 settings=[s.name for s in settings], started=time.time())
     spec = _check_grid_file(root, spec)
-    _check_finished(root, settings, seeds, episodes, last, options)
+    configs = {s: setting_config(s, seeds, episodes, options, workers=workers) for s in settings}
+    _check_finished(root, configs, seeds, episodes, last, options["fire"])
     root.mkdir(parents=True, exist_ok=True)
     write_json_atomic(root / "grid.json", spec)  # only once every check has passed
     t0 = time.perf_counter()
     for n in sorted({s.grid_size for s in settings}):
         run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
     todo = [s for s in settings if not (root / RESULTS / f"{s.name}.json").exists()]
-    configs = {s: setting_config(s, seeds, episodes, options, workers=workers) for s in todo}
     results: dict[str, dict] = {}
     total = len(todo) * seeds * episodes
     bar = tqdm(total=total, disable=not progress, unit="ep", dynamic_ncols=True,

@@ -373,6 +373,12 @@ def run_segments(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(lo, hi) for lo, hi in segments]
 
 
+def whole_stack(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The segmentation before :func:`run_segments`: every run computed (or none). Kept
+    as the reference that tests and ``benchmarks/train_speed.py`` compare against."""
+    return [(0, len(mask))] if np.any(mask) else []
+
+
 def _torch_seed(seed_words) -> int:
     ss = np.random.SeedSequence(seed_words)
     return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))

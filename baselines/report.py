@@ -235,6 +235,11 @@ SPEC_DIFFERENCES = [
 ]
 
 
+def _values_used(learners: list[dict], section: str, key: str) -> list[str]:
+    """The distinct values (as JSON) the learner settings used for one option."""
+    return sorted({json.dumps(r[section].get(key)) for r in learners})
+
+
 def options_used(results: dict) -> list[str]:
     """One line per SPEC difference: the value(s) the learner settings used."""
     learners = [r for r in results.values() if r["kind"] == "learner"]
@@ -242,7 +247,7 @@ def options_used(results: dict) -> list[str]:
         return ["No learner setting has run yet."]
     lines = ["| option | value used | the implementation's | meaning |", "|---|---|---|---|"]
     for section, key, impl, meaning in SPEC_DIFFERENCES:
-        used = sorted({json.dumps(r[section].get(key)) for r in learners})
+        used = _values_used(learners, section, key)
         mark = "" if used == [json.dumps(impl)] else " **(differs)**"
         lines.append(f"| `{key}` | {', '.join(f'`{u}`' for u in used)}{mark} | `{json.dumps(impl)}` | {meaning} |")
     lines += ["", "Every run generates its own demonstrations from its seed."]
@@ -254,9 +259,9 @@ def reproduce_flags(results: dict) -> str:
     learners = [r for r in results.values() if r["kind"] == "learner"]
     flags = []
     for section, key, impl, _ in SPEC_DIFFERENCES:
-        used = {json.dumps(r[section].get(key)) for r in learners}
-        if len(used) == 1 and used != {json.dumps(impl)}:
-            flags.append(f" --set {key}={used.pop()}")
+        used = _values_used(learners, section, key)
+        if len(used) == 1 and used != [json.dumps(impl)]:
+            flags.append(f" --set {key}={used[0]}")
     return "".join(flags)
 
 

@@ -117,12 +117,11 @@ def update_time_by_active_runs(algo: str, R: int = 10, D: int = 300, reps: int =
     rp = _replay(R, D, T=2000)
     batch = Batch(R, cfg.batch_size, D)
     rp.sample_into(RunStreams(range(R)), np.ones(R, np.bool_), batch)
-    whole = lambda mask: [(0, len(mask))]  # noqa: E731
     out = {}
     for k in (R, R // 2, 2, 1):
         mask = np.arange(R) >= R - k
         best = {}
-        for name, segments in (("segments", learner_mod.run_segments), ("whole", whole)):
+        for name, segments in (("segments", learner_mod.run_segments), ("whole", learner_mod.whole_stack)):
             learner_mod.run_segments, saved = segments, learner_mod.run_segments
             try:
                 learner.update(batch, mask)

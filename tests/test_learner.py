@@ -156,8 +156,7 @@ def test_updating_segments_rounds_exactly_as_the_whole_stack(algo, grid, monkeyp
         out = []
         for split in (True, False):
             if not split:
-                monkeypatch.setattr(learner_mod, "run_segments",
-                                    lambda mask: [(0, len(mask))] if np.any(mask) else [])
+                monkeypatch.setattr(learner_mod, "run_segments", learner_mod.whole_stack)
             cfg = LearnerConfig.for_algo(algo, target_mode=target_mode)
             lr = StackedLearner(cfg, R, D, init_seeds=list(range(R)))
             lr.target.add_(0.05)

@@ -119,8 +119,7 @@ def test_training_only_the_runs_still_playing_changes_no_result(monkeypatch):
 
     rows, online, steps = train()
     assert len(set(steps)) > 1  # the runs did finish at different steps
-    monkeypatch.setattr(learner_mod, "run_segments",
-                        lambda mask: [(0, len(mask))] if np.any(mask) else [])
+    monkeypatch.setattr(learner_mod, "run_segments", learner_mod.whole_stack)
     full_rows, full_online, _ = train()
     assert rows == full_rows and torch.equal(online, full_online)
 
