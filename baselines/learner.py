@@ -48,6 +48,7 @@ episode e, a one-episode shift.)
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -188,6 +189,24 @@ def _adam_kernel(p, g, m, v, mask, step_size, eps, b1, b2, clip):
             m[r, i] = mi
             v[r, i] = vi
             p[r, i] -= a * mi / (np.sqrt(vi) + e)
+
+
+@contextlib.contextmanager
+def flush_denormals():
+    """Treat subnormal floats as zero in this thread (x86 FTZ/DAZ) while training.
+
+    Why: Adam's moments of a weight whose input stopped firing decay geometrically (m by
+    0.9, v by 0.999 per update) into the subnormal range, where x86 arithmetic takes a
+    microcode assist ~100x slower than normal. By episode 3,000 of a 14x14 run 14 % of m
+    and v are subnormal and an iteration takes 3x longer (benchmarks/denormals.py). A
+    subnormal moment moves its weight by less than float32 resolves, so trajectories
+    and weights are unchanged (tests/test_learner.py checks it on a run that makes them).
+    """
+    torch.set_flush_denormal(True)  # sets the MXCSR bits, which numba kernels honour too
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 class StackedAdam:

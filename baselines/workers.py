@@ -27,7 +27,7 @@ import torch
 
 from baselines.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
                                   load_checkpoint, save_checkpoint)
-from baselines.learner import LearnerConfig
+from baselines.learner import LearnerConfig, flush_denormals
 from baselines.runs import (CHECKPOINT, EPISODES, PART, TrainError, config_diff, identity,
                             sha256_file, worker_dir, worker_seeds)
 from baselines.train import Trainer
@@ -132,20 +132,21 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
             elapsed=elapsed0 + time.perf_counter() - t0))
 
     try:
-        while not trainer.finished:
-            it = trainer.iteration
-            ended = trainer.step()
-            for r, ep, ret, length, died, contained in ended:
-                line = format_row(trainer.seeds[r], ep, ret, length, died, contained)
-                f.write(f"{it},{line}")
-                pending.append((it, line))
-            if ended and trainer.episodes_done.min() >= next_ckpt and not trainer.finished:
-                while next_ckpt <= trainer.episodes_done.min():
-                    next_ckpt += every
-                checkpoint()
-            if time.perf_counter() - last_emit > 0.25:
-                report()
-        checkpoint()
+        with flush_denormals():
+            while not trainer.finished:
+                it = trainer.iteration
+                ended = trainer.step()
+                for r, ep, ret, length, died, contained in ended:
+                    line = format_row(trainer.seeds[r], ep, ret, length, died, contained)
+                    f.write(f"{it},{line}")
+                    pending.append((it, line))
+                if ended and trainer.episodes_done.min() >= next_ckpt and not trainer.finished:
+                    while next_ckpt <= trainer.episodes_done.min():
+                        next_ckpt += every
+                    checkpoint()
+                if time.perf_counter() - last_emit > 0.25:
+                    report()
+            checkpoint()
     finally:
         f.close()
     report("done")

@@ -322,3 +322,51 @@ def test_replay_state_roundtrip():
     for r in range(2):
         for k, v in rp.contents(r).items():
             np.testing.assert_array_equal(rp2.contents(r)[k], v)
+
+
+def _subnormal_count(t: torch.Tensor) -> int:
+    a = t.numpy()
+    return int(((a != 0) & (np.abs(a) < np.finfo(np.float32).tiny)).sum())
+
+
+@pytest.mark.parametrize("algo", ["dueling-sarsa", "q"])
+def test_flushing_subnormals_leaves_training_unchanged(algo):
+    """Late in a long run many Adam moments are subnormal (14 % of them by episode 3,000
+    on 14x14); ``flush_denormals`` makes them cheap. Put a run into that state by hand,
+    continue it with and without flushing: the episodes and weights must not change."""
+    from baselines.learner import flush_denormals
+    from baselines.train import Trainer
+    from ffire_marl.config import FireConfig
+
+    tr = Trainer(FireConfig(), LearnerConfig.for_algo(algo), [0, 1], 10**6, demos=5)
+    for _ in range(300):
+        tr.step()
+    rng = np.random.default_rng(0)
+    tiny = np.finfo(np.float32).tiny
+    for moment in (tr.learner.adam.m, tr.learner.adam.v):
+        a = moment.numpy()
+        pick = rng.random(a.shape) < 0.3
+        a[pick] = (rng.uniform(-1, 1, pick.sum()) * tiny).astype(np.float32)
+    tr.learner.adam.v.abs_()
+    state = tr.state_dict()  # clones; must not run under flushing, which would zero them
+    assert _subnormal_count(state["learner"]["adam"]["m"]) > 0.25 * tr.learner.adam.m.numel()
+
+    def continue_run(flush: bool):
+        run = Trainer(FireConfig(), LearnerConfig.for_algo(algo), [0, 1], 10**6, demos=None)
+        run.load_state_dict(state)
+        ended = []
+        if flush:
+            with flush_denormals():
+                for _ in range(400):
+                    ended += run.step()
+        else:
+            for _ in range(400):
+                ended += run.step()
+        return ended, run.learner.online.clone(), run.learner.adam.m.clone()
+
+    ended, weights, m = continue_run(flush=False)
+    ended_f, weights_f, m_f = continue_run(flush=True)
+    assert _subnormal_count(m) > 0.01 * m.numel()  # unflushed, many survive 400 updates
+    assert _subnormal_count(m_f) == 0
+    assert len(ended) > 5 and ended == ended_f
+    assert torch.equal(weights, weights_f)
