@@ -198,7 +198,7 @@ def flush_denormals():
     Why: Adam's moments of a weight whose input stopped firing decay geometrically (m by
     0.9, v by 0.999 per update) into the subnormal range, where x86 arithmetic takes a
     microcode assist ~100x slower than normal. By episode 3,000 of a 14x14 run 14 % of m
-    and v are subnormal and an iteration takes 3x longer (benchmarks/denormals.py). A
+    and v are subnormal and an iteration takes 3.8x longer (benchmarks/denormals.py). A
     subnormal moment moves its weight by less than float32 resolves, so trajectories
     and weights are unchanged (tests/test_learner.py checks it on a run that makes them).
     """

@@ -1,5 +1,7 @@
 """Learner (targets, loss, Adam, ε, target refresh) and the stacked replay."""
 
+import contextlib
+
 import numpy as np
 import pytest
 import torch
@@ -355,11 +357,7 @@ def test_flushing_subnormals_leaves_training_unchanged(algo):
         run = Trainer(FireConfig(), LearnerConfig.for_algo(algo), [0, 1], 10**6, demos=None)
         run.load_state_dict(state)
         ended = []
-        if flush:
-            with flush_denormals():
-                for _ in range(400):
-                    ended += run.step()
-        else:
+        with flush_denormals() if flush else contextlib.nullcontext():
             for _ in range(400):
                 ended += run.step()
         return ended, run.learner.online.clone(), run.learner.adam.m.clone()
