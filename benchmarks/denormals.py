@@ -42,7 +42,9 @@ def adam_step_ms(fraction: float, flush: bool, repeats: int) -> float:
     pick = rng.random(params.shape) < fraction
     m0[pick] = (rng.uniform(-1, 1, pick.sum()) * tiny).astype(np.float32)
     v0[pick] = (rng.uniform(0, 1, pick.sum()) * tiny).astype(np.float32)
-    grad = torch.from_numpy(np.where(pick, 0.0, rng.normal(0, 1e-3, params.shape)).astype(np.float32))
+    # the weights with subnormal moments get no gradient: their inputs stopped firing
+    grad = np.where(pick, 0.0, rng.normal(0, 1e-3, params.shape))
+    grad = torch.from_numpy(grad.astype(np.float32))
     adam = StackedAdam(params, cfg.lr, clip_value=cfg.clip_value)
     best = float("inf")
     for _ in range(repeats):
