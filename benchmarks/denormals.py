@@ -50,16 +50,10 @@ def adam_step_ms(fraction: float, flush: bool, repeats: int) -> float:
     for _ in range(repeats):
         adam.m.numpy()[:] = m0  # plain numpy copies: subnormals survive them
         adam.v.numpy()[:] = v0
-        if flush:
-            with flush_denormals():
-                t = time.perf_counter()
-                adam.step(grad)
-                dt = time.perf_counter() - t
-        else:
+        with flush_denormals() if flush else contextlib.nullcontext():
             t = time.perf_counter()
             adam.step(grad)
-            dt = time.perf_counter() - t
-        best = min(best, dt)
+            best = min(best, time.perf_counter() - t)
     return best * 1e3
 
 

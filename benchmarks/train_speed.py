@@ -121,7 +121,8 @@ def update_time_by_active_runs(algo: str, R: int = 10, D: int = 300, reps: int =
     for k in (R, R // 2, 2, 1):
         mask = np.arange(R) >= R - k
         best = {}
-        for name, segments in (("segments", learner_mod.run_segments), ("whole", learner_mod.whole_stack)):
+        for name, segments in (("segments", learner_mod.run_segments),
+                               ("whole", learner_mod.whole_stack)):
             learner_mod.run_segments, saved = segments, learner_mod.run_segments
             try:
                 learner.update(batch, mask)
