@@ -242,6 +242,15 @@ class _Merger:
             self.bar.close()
 
 
+def _finished_stats(state: dict, lcfg: LearnerConfig) -> dict:
+    """The progress totals of a finished worker, as its last report gave them."""
+    tr = state["trainer"]
+    done = np.asarray(tr["episodes_done"])
+    return dict(episodes=int(done.sum()), env_steps=int(np.sum(tr["env_steps"])),
+                updates=int(tr["updates"]), eps=float(np.mean(lcfg.epsilon(done))),
+                wall_s=0.0, elapsed_s=float(state["elapsed"]), finished=True)
+
+
 def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = True) -> dict:
     """Run (or continue) the training described by ``cfg`` in folder ``out``.
 
@@ -259,6 +268,8 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
     pend: list[list[tuple[int, str]]] = [[] for _ in range(W)]
     horizons = [-1] * W
     finished = [False] * W
+    # a worker that had finished does not run again: its totals come from its checkpoint
+    finished_stats: list[dict | None] = [None] * W
     if resume:
         states = []
         for w, seeds in enumerate(blocks):
@@ -284,11 +295,13 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
                     pend[w].append((int(it), rest))
             done = bool(np.all(np.asarray(st["trainer"]["episodes_done"]) >= cfg["episodes"]))
             finished[w] = done
+            if done:
+                finished_stats[w] = _finished_stats(st, LearnerConfig.from_dict(cfg["learner"]))
             horizons[w] = math.inf if done else int(st["trainer"]["iteration"]) - 1
         del states
     merger = _Merger(out / EPISODES, W, len(cfg["seeds"]) * cfg["episodes"], progress,
                      f"train {cfg['algo']} x{len(cfg['seeds'])}")
-    merger.pending, merger.horizon = pend, horizons
+    merger.pending, merger.horizon, merger.stats = pend, horizons, finished_stats
     h = min(horizons)
     for w in range(W):
         keep = [(it, w, i, line) for i, (it, line) in enumerate(pend[w]) if it <= h]
@@ -310,7 +323,7 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
         merger.close()
     stats = [s for s in merger.stats if s is not None]
     wall = time.perf_counter() - t0
-    return dict(already_complete=not todo,episodes=sum(s["episodes"] for s in stats),
+    return dict(already_complete=not todo, episodes=sum(s["episodes"] for s in stats),
                 env_steps=sum(s["env_steps"] for s in stats),
                 updates=sum(s["updates"] for s in stats), wall_s=wall,
                 elapsed_s=max([s["elapsed_s"] for s in stats], default=wall), workers=W)

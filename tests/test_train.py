@@ -174,6 +174,26 @@ def test_resume_after_sigkill_is_identical(tmp_path, workers):
     assert "complete" in p.stdout
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_resuming_a_finished_run_reports_its_recorded_totals(tmp_path, workers):
+    # `ffire reproduce` killed between a setting's last episode and its result file
+    # resumes it as already complete: its wall time must be the recorded one, not ~0
+    from baselines.checkpoint import load_checkpoint
+    from baselines.workers import train_run
+
+    out = tmp_path / "run"
+    assert _in_process(["train", *TINY, "--episodes", "8", "--workers", str(workers),
+                        "--out", str(out)]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    summary = train_run(out, cfg, resume=True, progress=False)
+    states = [load_checkpoint(worker_dir(out, w) / CHECKPOINT) for w in range(workers)]
+    lengths = np.loadtxt(out / "episodes.csv", delimiter=",", skiprows=1)[:, 3]
+    assert summary["already_complete"]
+    assert summary["episodes"] == 2 * 8 and summary["env_steps"] == int(lengths.sum())
+    assert summary["updates"] == sum(int(s["trainer"]["updates"]) for s in states) > 0
+    assert summary["elapsed_s"] == max(float(s["elapsed"]) for s in states) > 0
+
+
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
