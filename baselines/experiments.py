@@ -53,6 +53,7 @@ RESULTS = "results"
 SETTINGS = "settings"
 CURVE_POINTS = 200  # points per seed in the stored learning curves
 GRID_FORMAT = "ffire-reproduce-grid"
+WALL_RECORD_EVERY_S = 60.0  # how often grid.json's wall time of this invocation is updated
 _BASELINE = 5  # derive_seed tag of the baseline runs (train.py uses 1-4)
 
 
@@ -335,8 +336,18 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     configs = {s: setting_config(s, seeds, episodes, options, workers=workers) for s in settings}
     _check_finished(root, configs, seeds, episodes, last, options["fire"])
     root.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(root / "grid.json", spec)  # only once every check has passed
+    grid_path = root / "grid.json"
+    write_json_atomic(grid_path, spec)  # only once every check has passed
     t0 = time.perf_counter()
+    session = len(spec.get("wall_s_sessions", []))  # this invocation's entry
+
+    def record_wall() -> None:
+        # rewritten as the grid goes, so that a killed invocation still counts
+        g = json.loads(grid_path.read_text())
+        g["wall_s_sessions"] = g.get("wall_s_sessions", [])[:session] + [
+            round(time.perf_counter() - t0, 1)]
+        write_json_atomic(grid_path, g)
+
     for n in sorted({s.grid_size for s in settings}):
         run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
     todo = [s for s in settings if not (root / RESULTS / f"{s.name}.json").exists()]
@@ -369,10 +380,14 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
 
         def get(fut):
             return fut.result()
+    last_record = time.perf_counter()
     try:
         while pending:
             for s, handle in wait(timeout=2.0):
                 results[s.name] = get(handle)
+            if time.perf_counter() - last_record >= WALL_RECORD_EVERY_S:
+                record_wall()
+                last_record = time.perf_counter()
             finished = len(settings) - len(todo) + len(results)
             running = [s for s in todo if s.name not in results]
             bar.set_description(f"{finished}/{len(settings)} settings done")
@@ -383,11 +398,7 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
         bar.close()
         if backend != "ray":
             pool.shutdown(wait=True, cancel_futures=True)
-    wall = time.perf_counter() - t0
-    grid_path = root / "grid.json"
-    g = json.loads(grid_path.read_text())
-    g["wall_s_sessions"] = g.get("wall_s_sessions", []) + [round(wall, 1)]
-    write_json_atomic(grid_path, g)
+        record_wall()
     return [json.loads((root / RESULTS / f"{s.name}.json").read_text()) for s in settings]
 
 

@@ -69,6 +69,35 @@ def test_rerun_skips_finished_settings_and_refuses_other_options(tiny_grid):
         reproduce(root, settings, backend="local", progress=False, seeds=3, episodes=12, last=5)
 
 
+def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
+    # grids end by being killed at the end of a sitting: grid.json must already hold the
+    # invocation's wall time, and a later invocation adds its own entry
+    from baselines import experiments
+
+    root = tmp_path / "grid"
+    settings = grid([10], [0], ["q"])
+    monkeypatch.setattr(experiments, "WALL_RECORD_EVERY_S", 0.0)
+    seen = []
+    real = experiments._episodes_done
+
+    def episodes_done(*args):  # called by the parent's progress loop while a setting runs
+        seen.append(json.loads((root / "grid.json").read_text()).get("wall_s_sessions"))
+        raise KeyboardInterrupt  # the sitting ends
+
+    monkeypatch.setattr(experiments, "_episodes_done", episodes_done)
+    protocol = dict(seeds=2, episodes=60, last=5)  # long enough to be running at 2 s
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(root, settings, backend="local", jobs=1, progress=False, **protocol)
+    assert len(seen) == 1 and len(seen[0]) == 1 and seen[0][0] >= 2.0  # written while running
+    first = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
+    assert len(first) == 1 and first[0] >= seen[0][0]
+    # (the interrupted invocation still let its running setting finish: nothing is left)
+    monkeypatch.setattr(experiments, "_episodes_done", real)
+    reproduce(root, settings, backend="local", jobs=1, progress=False, **protocol)
+    sessions = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
+    assert len(sessions) == 2 and sessions[0] == first[0] and 0 <= sessions[1] < first[0]
+
+
 def test_killed_setting_resumes_to_the_same_result(tiny_grid, tmp_path):
     root, settings, results = tiny_grid
     # simulate a kill after the first setting: its compact result is gone, its run folder
