@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,6 +102,25 @@ def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
     reproduce(root, settings, backend="local", jobs=1, progress=False, **protocol)
     sessions = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
     assert len(sessions) == 2 and sessions[0] == first[0] and 0 <= sessions[1] < first[0]
+
+
+def test_settings_die_with_a_killed_grid(tmp_path):
+    root = tmp_path / "grid"
+    csv = root / "settings" / "N10_d0_q" / "episodes.csv"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "reproduce", "--out",
+                             str(root), "--grid-sizes", "10", "--demos", "0", "--algos", "q",
+                             "--seeds", "2", "--episodes", "3000", "--no-progress"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while (not csv.exists() or csv.stat().st_size < 2000) and time.time() - t0 < 60:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.0)
+    size = csv.stat().st_size
+    time.sleep(2.0)  # an orphaned trainer would still be writing rows
+    assert csv.stat().st_size == size and size >= 2000
 
 
 def test_killed_setting_resumes_to_the_same_result(tiny_grid, tmp_path):
