@@ -373,10 +373,10 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
         ctx = multiprocessing.get_context("spawn")  # torch and numba do not like fork
         # the settings die with this process: a killed grid must not leave trainers
         # behind that a restarted grid would race for the same run folders
-        from baselines.workers import _set_parent_death_signal
+        from baselines.workers import set_parent_death_signal
 
         pool = cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
-                                      initializer=_set_parent_death_signal)
+                                      initializer=set_parent_death_signal)
         pending = {pool.submit(run_setting, str(root), s, configs[s], last): s for s in todo}
 
         def wait(timeout):

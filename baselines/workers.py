@@ -36,6 +36,16 @@ from ffire_marl.config import FireConfig
 CSV_HEADER = "seed,episode,return,length,died,contained\n"
 
 
+def progress_stats(episodes_done, env_steps, updates: int, lcfg: LearnerConfig, wall_s: float,
+                   elapsed_s: float, finished: bool) -> dict:
+    """A worker's progress report: its totals over its runs, this invocation's wall time
+    and the run's elapsed time over all invocations."""
+    episodes_done = np.asarray(episodes_done)
+    return dict(episodes=int(episodes_done.sum()), env_steps=int(np.sum(env_steps)),
+                updates=int(updates), eps=float(np.mean(lcfg.epsilon(episodes_done))),
+                wall_s=float(wall_s), elapsed_s=float(elapsed_s), finished=bool(finished))
+
+
 def format_row(seed: int, episode: int, ret: float, length: int, died: bool, contained: bool) -> str:
     return f"{seed},{episode},{ret:.10g},{length},{int(died)},{int(contained)}\n"
 
@@ -70,7 +80,7 @@ def _worker_checkpoint_ok(path: Path, cfg: dict, seeds: list[int]) -> dict:
     return state
 
 
-def _set_parent_death_signal() -> None:
+def set_parent_death_signal() -> None:
     """Linux: have the kernel kill this worker when its parent dies (even by SIGKILL)."""
     try:
         import ctypes
@@ -115,12 +125,10 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
 
     def report(kind="rows") -> None:
         nonlocal pending, last_emit
+        wall = time.perf_counter() - t0
         emit((kind, w, trainer.iteration - 1, pending,
-              dict(episodes=int(trainer.episodes_done.sum()),
-                   env_steps=int(trainer.env_steps.sum()), updates=trainer.updates,
-                   eps=float(np.mean(lcfg.epsilon(trainer.episodes_done))),
-                   wall_s=time.perf_counter() - t0, elapsed_s=elapsed0 + time.perf_counter() - t0,
-                   finished=trainer.finished)))
+              progress_stats(trainer.episodes_done, trainer.env_steps, trainer.updates, lcfg,
+                             wall, elapsed0 + wall, trainer.finished)))
         pending = []
         last_emit = time.perf_counter()
 
@@ -153,7 +161,7 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
 
 
 def _worker_entry(wdir, cfg, w, seeds, resume, conn, threads) -> None:  # pragma: no cover
-    _set_parent_death_signal()
+    set_parent_death_signal()
     torch.set_num_threads(threads)
     try:
         _worker_loop(Path(wdir), cfg, w, seeds, resume, conn.send)
@@ -242,15 +250,6 @@ class _Merger:
             self.bar.close()
 
 
-def _finished_stats(state: dict, lcfg: LearnerConfig) -> dict:
-    """The progress totals of a finished worker, as its last report gave them."""
-    tr = state["trainer"]
-    done = np.asarray(tr["episodes_done"])
-    return dict(episodes=int(done.sum()), env_steps=int(np.sum(tr["env_steps"])),
-                updates=int(tr["updates"]), eps=float(np.mean(lcfg.epsilon(done))),
-                wall_s=0.0, elapsed_s=float(state["elapsed"]), finished=True)
-
-
 def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = True) -> dict:
     """Run (or continue) the training described by ``cfg`` in folder ``out``.
 
@@ -271,6 +270,7 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
     # a worker that had finished does not run again: its totals come from its checkpoint
     finished_stats: list[dict | None] = [None] * W
     if resume:
+        lcfg = LearnerConfig.from_dict(cfg["learner"])
         states = []
         for w, seeds in enumerate(blocks):
             p = worker_dir(out, w) / CHECKPOINT
@@ -296,7 +296,9 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
             done = bool(np.all(np.asarray(st["trainer"]["episodes_done"]) >= cfg["episodes"]))
             finished[w] = done
             if done:
-                finished_stats[w] = _finished_stats(st, LearnerConfig.from_dict(cfg["learner"]))
+                tr = st["trainer"]
+                finished_stats[w] = progress_stats(tr["episodes_done"], tr["env_steps"],
+                                                   tr["updates"], lcfg, 0.0, st["elapsed"], True)
             horizons[w] = math.inf if done else int(st["trainer"]["iteration"]) - 1
         del states
     merger = _Merger(out / EPISODES, W, len(cfg["seeds"]) * cfg["episodes"], progress,
