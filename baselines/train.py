@@ -418,9 +418,16 @@ def main(args: argparse.Namespace) -> int:
     if summary["already_complete"]:
         print(f"{out}: the run is already complete")
         return 0
-    print(f"{out}: {summary['episodes']} episodes, {summary['env_steps']} steps, "
-          f"{summary['updates']} updates in {summary['wall_s']:.1f} s with "
-          f"{summary['workers']} worker(s) "
-          f"({summary['updates'] / max(summary['wall_s'], 1e-9):.0f} updates/s)"
-          + (f"; {summary['elapsed_s']:.1f} s in all" if resume else ""))
+    print(f"{out}: {describe_summary(summary, resume)}")
     return 0
+
+
+def describe_summary(summary: dict, resume: bool) -> str:
+    """One line on a finished `train_run`. Its totals count every invocation of the run,
+    so the rate divides them by the run's elapsed time, not by this invocation's."""
+    rate = summary["updates"] / max(summary["elapsed_s"], 1e-9)
+    took = (f"{summary['wall_s']:.1f} s this time, {summary['elapsed_s']:.1f} s in all"
+            if resume else f"{summary['wall_s']:.1f} s")
+    return (f"{summary['episodes']} episodes, {summary['env_steps']} steps, "
+            f"{summary['updates']} updates in {took} with {summary['workers']} worker(s) "
+            f"({rate:.0f} updates/s)")

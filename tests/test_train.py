@@ -194,6 +194,18 @@ def test_resuming_a_finished_run_reports_its_recorded_totals(tmp_path, workers):
     assert summary["elapsed_s"] == max(float(s["elapsed"]) for s in states) > 0
 
 
+def test_a_resumed_runs_rate_counts_all_its_invocations():
+    from baselines.train import describe_summary
+
+    # 9000 updates over 100 s, of which this invocation ran the last 10 s
+    summary = dict(episodes=20, env_steps=900, updates=9000, wall_s=10.0, elapsed_s=100.0,
+                   workers=1)
+    line = describe_summary(summary, resume=True)
+    assert "(90 updates/s)" in line and "10.0 s this time, 100.0 s in all" in line
+    fresh = describe_summary(dict(summary, wall_s=100.0), resume=False)
+    assert "(90 updates/s)" in fresh and "in all" not in fresh
+
+
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
