@@ -336,8 +336,9 @@ def write_report(root: Path, docs: Path) -> Path:
     if grid.exists():
         g = json.loads(grid.read_text())
         if g.get("wall_s_sessions"):
-            lines.append(f"Wall time of the `ffire reproduce` invocations: "
-                         f"{sum(g['wall_s_sessions']) / 3600:.2f} h in {len(g['wall_s_sessions'])} session(s).")
+            lines.append(f"Wall time recorded in `grid.json` by the `ffire reproduce` "
+                         f"invocations: {sum(g['wall_s_sessions']) / 3600:.2f} h over "
+                         f"{len(g['wall_s_sessions'])} invocation(s).")
     out = docs / "reproduction.md"
     out.write_text("\n".join(lines) + "\n")
     return out
