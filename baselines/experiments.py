@@ -339,14 +339,12 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     grid_path = root / "grid.json"
     write_json_atomic(grid_path, spec)  # only once every check has passed
     t0 = time.perf_counter()
-    session = len(spec.get("wall_s_sessions", []))  # this invocation's entry
+    earlier = spec.get("wall_s_sessions", [])  # the invocations before this one
 
     def record_wall() -> None:
         # rewritten as the grid goes, so that a killed invocation still counts
-        g = json.loads(grid_path.read_text())
-        g["wall_s_sessions"] = g.get("wall_s_sessions", [])[:session] + [
-            round(time.perf_counter() - t0, 1)]
-        write_json_atomic(grid_path, g)
+        write_json_atomic(grid_path, dict(spec, wall_s_sessions=earlier + [
+            round(time.perf_counter() - t0, 1)]))
 
     for n in sorted({s.grid_size for s in settings}):
         run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
