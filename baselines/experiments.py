@@ -323,7 +323,9 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     ``options``: :func:`grid_options` (default: the implementation's behaviour).
     ``workers``: processes per setting (its seeds split between them). It is part of
     each setting's identity, not the grid's: a setting started with other workers is
-    refused, a finished one is kept whatever it used."""
+    refused, a finished one is kept whatever it used. An invocation that stops early
+    (Ctrl-C, or a setting's error) stops the running settings with it, at their last
+    checkpoints, from which the next invocation resumes them."""
     from tqdm import tqdm
 
     from baselines.checkpoint import write_json_atomic
@@ -359,14 +361,16 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
         if not ray.is_initialized():
             ray.init(address=ray_address)
         remote = ray.remote(num_cpus=min(workers, seeds))(run_setting)
-        pending = {remote.remote(str(root), s, configs[s], last): s for s in todo}
+        queue: list[Setting] = []  # all submitted at once: Ray schedules them by their CPUs
+        running = {remote.remote(str(root), s, configs[s], last): s for s in todo}
 
         def wait(timeout):
-            ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=timeout)
-            return [(pending.pop(r), r) for r in ready]
+            ready, _ = ray.wait(list(running), num_returns=len(running), timeout=timeout)
+            return [(running.pop(r), ray.get(r)) for r in ready]
 
-        def get(ref):
-            return ray.get(ref)
+        def stop():
+            for ref in running:
+                ray.cancel(ref, force=True)
     else:
         ctx = multiprocessing.get_context("spawn")  # torch and numba do not like fork
         # the settings die with this process: a killed grid must not leave trainers
@@ -375,34 +379,54 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
 
         pool = cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
                                       initializer=set_parent_death_signal)
-        pending = {pool.submit(run_setting, str(root), s, configs[s], last): s for s in todo}
+        queue = list(todo)
+        running = {}
 
         def wait(timeout):
-            done, _ = cf.wait(list(pending), timeout=timeout, return_when=cf.FIRST_COMPLETED)
-            return [(pending.pop(f), f) for f in done]
+            # submitted only as a process frees: the pool would otherwise hand one more to
+            # a worker whose setting a Ctrl-C just stopped, and start it
+            while queue and len(running) < max(1, jobs):
+                s = queue.pop(0)
+                running[pool.submit(run_setting, str(root), s, configs[s], last)] = s
+            done, _ = cf.wait(list(running), timeout=timeout, return_when=cf.FIRST_COMPLETED)
+            return [(running.pop(f), f.result()) for f in done]
 
-        def get(fut):
-            return fut.result()
+        def stop():
+            _terminate_pool(pool)
     last_record = time.perf_counter()
     try:
-        while pending:
-            for s, handle in wait(timeout=2.0):
-                results[s.name] = get(handle)
+        while running or queue:
+            for s, result in wait(timeout=2.0):
+                results[s.name] = result
             if time.perf_counter() - last_record >= WALL_RECORD_EVERY_S:
                 record_wall()
                 last_record = time.perf_counter()
             finished = len(settings) - len(todo) + len(results)
-            running = [s for s in todo if s.name not in results]
             bar.set_description(f"{finished}/{len(settings)} settings done")
-            done_eps = len(results) * seeds * episodes + sum(_episodes_done(root, s) for s in running)
+            done_eps = len(results) * seeds * episodes + sum(
+                _episodes_done(root, s) for s in running.values())
             bar.update(max(0, done_eps - bar.n))
-            bar.set_postfix_str(", ".join(s.name for s in running[:max(1, jobs)]))
+            bar.set_postfix_str(", ".join(s.name for s in running.values()))
+    except BaseException:
+        # Ctrl-C, or a setting failed: stop the others now rather than wait hours for them;
+        # each resumes from its last checkpoint when the grid is run again
+        stop()
+        raise
     finally:
         bar.close()
         if backend != "ray":
             pool.shutdown(wait=True, cancel_futures=True)
         record_wall()
     return [json.loads((root / RESULTS / f"{s.name}.json").read_text()) for s in settings]
+
+
+def _terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
+    """Kill the pool's processes (their settings' own worker processes die with them)."""
+    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
+        pool.terminate_workers()
+        return
+    for proc in list((pool._processes or {}).values()):  # the same, before 3.14
+        proc.terminate()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -445,6 +469,10 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"ffire reproduce: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"ffire reproduce: interrupted; the same command resumes the grid from the "
+              f"settings' last checkpoints", file=sys.stderr)
+        return 130
     for r in results:
         m = np.asarray(r["final_mean"])
         print(f"{r['setting']:<24} mean of last {r['last']}: {m.mean():8.1f} (sd {m.std(ddof=1) if len(m) > 1 else 0:.1f})")

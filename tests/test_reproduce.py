@@ -97,11 +97,62 @@ def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
     assert len(seen) == 1 and len(seen[0]) == 1 and seen[0][0] >= 2.0  # written while running
     first = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
     assert len(first) == 1 and first[0] >= seen[0][0]
-    # (the interrupted invocation still let its running setting finish: nothing is left)
     monkeypatch.setattr(experiments, "_episodes_done", real)
     reproduce(root, settings, backend="local", jobs=1, progress=False, **protocol)
     sessions = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
-    assert len(sessions) == 2 and sessions[0] == first[0] and 0 <= sessions[1] < first[0]
+    assert len(sessions) == 2 and sessions[0] == first[0] and sessions[1] > 0
+
+
+def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
+    # the parent alone is interrupted: it must not wait for the setting to finish
+    from baselines import experiments
+
+    root = tmp_path / "grid"
+    csv = root / "settings" / "N10_d0_q" / "episodes.csv"
+    real = experiments._episodes_done
+
+    def episodes_done(*args):  # the parent's progress loop, while the setting runs
+        if csv.exists() and csv.stat().st_size > 2000:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(experiments, "_episodes_done", episodes_done)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(root, grid([10], [0], ["q"]), backend="local", jobs=1, progress=False,
+                  seeds=2, episodes=3000, last=5)
+    size = csv.stat().st_size
+    time.sleep(2.0)  # a setting left running would still be writing rows
+    assert csv.stat().st_size == size
+    assert not (root / RESULTS / "N10_d0_q.json").exists()
+
+
+def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path):
+    # Ctrl-C reaches the whole process group; the pool used to hand the next setting to
+    # the worker whose setting had just stopped, and the grid ran on
+    root = tmp_path / "grid"
+    csv = root / "settings" / "N10_d0_q" / "episodes.csv"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "reproduce", "--out",
+                             str(root), "--grid-sizes", "10", "--demos", "0", "--algos", "q",
+                             "sarsa", "--seeds", "2", "--episodes", "3000", "--jobs", "1",
+                             "--no-progress"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True,  # its own group, as a terminal gives it
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    t0 = time.time()
+    while (not csv.exists() or csv.stat().st_size < 2000) and time.time() - t0 < 60:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and "interrupted" in err.decode()
+    assert not (root / "settings" / "N10_d0_sarsa").exists()
+    size = csv.stat().st_size
+    time.sleep(2.0)
+    assert csv.stat().st_size == size
 
 
 def test_settings_die_with_a_killed_grid(tmp_path):
