@@ -406,6 +406,7 @@ def main(args: argparse.Namespace) -> int:
     from baselines.workers import train_run  # (baselines.workers imports Trainer from here)
 
     torch.set_num_threads(args.threads)
+    out = None
     try:
         out, cfg, resume = prepare_run(args)
         out.mkdir(parents=True, exist_ok=True)
@@ -415,6 +416,10 @@ def main(args: argparse.Namespace) -> int:
     except TrainError as e:
         print(f"ffire train: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        where = f"`ffire train --resume {out}` continues the run" if out else "nothing written"
+        print(f"ffire train: interrupted; {where}", file=sys.stderr)
+        return 130
     if summary["already_complete"]:
         print(f"{out}: the run is already complete")
         return 0

@@ -12,14 +12,21 @@ byte-identical results). The folder they write is described in :mod:`baselines.r
 checked first, then each part CSV is cut back to its checkpoint's length, episodes.csv
 is rebuilt from the parts, and training goes on; the results are identical to an
 uninterrupted run.
+
+SIGINT (Ctrl-C) and SIGTERM stop a run without losing its work: each training process
+finishes its step, writes a checkpoint and raises ``KeyboardInterrupt``. A kill that
+gives no chance (SIGKILL, power) loses the steps since the last scheduled checkpoint.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +41,7 @@ from baselines.train import Trainer
 from ffire_marl.config import FireConfig
 
 CSV_HEADER = "seed,episode,return,length,died,contained\n"
+CHECKPOINT_WAIT_S = 300.0  # a stopped worker's last checkpoint (14x14: ~2 GB of replay)
 
 
 def progress_stats(episodes_done, env_steps, updates: int, lcfg: LearnerConfig, wall_s: float,
@@ -92,6 +100,30 @@ def set_parent_death_signal() -> None:
         pass
 
 
+@contextmanager
+def stop_requests():
+    """Within: SIGINT and SIGTERM are recorded in the yielded list instead of acting.
+
+    The training loop looks at the list between steps: a signal that interrupted a step
+    would leave no consistent state to checkpoint. A signal the process was told to
+    ignore (a shell's background job ignores SIGINT) stays ignored; off the main thread,
+    where Python cannot take signals, nothing changes.
+    """
+    requested: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield requested
+        return
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, lambda signum, frame: requested.append(signum))
+    try:
+        yield requested
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, emit) -> None:
     """Train the runs ``seeds`` in folder ``wdir``; report rows and progress via ``emit``.
 
@@ -140,8 +172,11 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
             elapsed=elapsed0 + time.perf_counter() - t0))
 
     try:
-        with flush_denormals():
+        with flush_denormals(), stop_requests() as stop:
             while not trainer.finished:
+                if stop:
+                    checkpoint()
+                    raise KeyboardInterrupt(f"signal {stop[0]}: checkpoint written")
                 it = trainer.iteration
                 ended = trainer.step()
                 for r, ep, ret, length, died, contained in ended:
@@ -167,6 +202,8 @@ def _worker_entry(wdir, cfg, w, seeds, resume, conn, threads) -> None:  # pragma
         _worker_loop(Path(wdir), cfg, w, seeds, resume, conn.send)
     except TrainError as e:
         conn.send(("error", w, str(e), None, None))
+    except KeyboardInterrupt:  # stopped by a signal, with a checkpoint written
+        conn.send(("interrupted", w, None, None, None))
     except BaseException:
         import traceback
 
@@ -205,6 +242,8 @@ class _Merger:
         kind, w, horizon, rows, stats = msg
         if kind == "error":
             raise TrainError(f"worker {w} failed: {horizon}")
+        if kind == "interrupted":
+            raise KeyboardInterrupt(f"worker {w} was stopped by a signal")
         self.pending[w].extend(rows)
         self.horizon[w] = math.inf if kind == "done" else horizon
         self.stats[w] = stats
@@ -345,6 +384,11 @@ def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merg
         p.start()
         child_end.close()
         procs[w], conns[parent_end] = p, w
+    # this process only merges: a SIGTERM here stops it like Ctrl-C, so that the
+    # workers are asked to checkpoint (below) before it exits
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous_sigterm = signal.signal(signal.SIGTERM, signal.default_int_handler) \
+        if main_thread else None
     try:
         while conns:
             for c in wait(list(conns), timeout=5.0):
@@ -360,7 +404,12 @@ def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merg
                     continue
                 merger.handle(msg)
     finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous_sigterm)
         for p in procs.values():
             if p.is_alive():
-                p.terminate()
-            p.join(5)
+                p.terminate()  # SIGTERM: the worker checkpoints, then exits
+        for p in procs.values():
+            p.join(CHECKPOINT_WAIT_S)
+            if p.is_alive():
+                p.kill()

@@ -124,6 +124,16 @@ def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
     time.sleep(2.0)  # a setting left running would still be writing rows
     assert csv.stat().st_size == size
     assert not (root / RESULTS / "N10_d0_q.json").exists()
+    _assert_checkpointed_where_it_stopped(csv.parent)
+
+
+def _assert_checkpointed_where_it_stopped(run_dir):
+    # the stop wrote a checkpoint (none is scheduled this early) that holds every row
+    from baselines.checkpoint import load_checkpoint
+
+    state = load_checkpoint(run_dir / "workers" / "w0" / "checkpoint.pt")
+    assert state["csv_bytes"] == (run_dir / "workers" / "w0" / "part.csv").stat().st_size
+    assert 0 < min(state["trainer"]["episodes_done"]) < 500  # the first scheduled one
 
 
 def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path):
@@ -153,6 +163,7 @@ def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path):
     size = csv.stat().st_size
     time.sleep(2.0)
     assert csv.stat().st_size == size
+    _assert_checkpointed_where_it_stopped(csv.parent)
 
 
 def test_settings_die_with_a_killed_grid(tmp_path):

@@ -175,6 +175,44 @@ def test_resume_after_sigkill_is_identical(tmp_path, workers):
 
 
 @pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(tmp_path, workers,
+                                                                                sig):
+    # no checkpoint is scheduled before the end: one on disk is the stop's own
+    args = ["--algo", "q", "--demos", "2", "--seeds", "2", "--episodes", "100",
+            "--checkpoint-every", "1000", "--workers", str(workers), "--no-progress"]
+    full, stopped = tmp_path / "full", tmp_path / "stopped"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "train", *args,
+                             "--out", str(stopped)], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True,  # its own group, as a terminal gives it
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    csv = stopped / "episodes.csv"
+    t0 = time.time()
+    while (not csv.exists() or len(csv.read_text().splitlines()) < 11) and \
+            proc.poll() is None and time.time() - t0 < 60:
+        time.sleep(0.01)
+    assert proc.poll() is None, "run finished before it could be stopped"
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)  # Ctrl-C: every process of the group
+    else:
+        proc.send_signal(sig)  # the parent alone: it must stop its workers
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "--resume" in err.decode()
+    from baselines.checkpoint import load_checkpoint
+
+    for w in range(workers):
+        state = load_checkpoint(worker_dir(stopped, w) / CHECKPOINT)
+        assert state["csv_bytes"] == (worker_dir(stopped, w) / PART).stat().st_size  # no row lost
+        assert 0 < min(state["trainer"]["episodes_done"]) and \
+            max(state["trainer"]["episodes_done"]) < 100
+    _cli("train", "--resume", stopped, "--no-progress")
+    _cli("train", *args, "--out", full)
+    assert (stopped / "episodes.csv").read_bytes() == (full / "episodes.csv").read_bytes()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
 def test_resuming_a_finished_run_reports_its_recorded_totals(tmp_path, workers):
     # `ffire reproduce` killed between a setting's last episode and its result file
     # resumes it as already complete: its wall time must be the recorded one, not ~0
