@@ -29,12 +29,16 @@ class CheckpointError(TrainError):
 
 
 def _pack(obj):
+    # no copies: the packed tree is saved at once, and a copy of a 14x14 run's unbounded
+    # replay (GBs) on top of the state's own snapshot is what runs out of memory
     if isinstance(obj, np.ndarray):
         arr = np.ascontiguousarray(obj)
         dt = arr.dtype.str
         if arr.dtype == np.uint64:
             arr = arr.view(np.int64)
-        return {"__ndarray__": torch.from_numpy(arr.copy()), "dtype": dt}
+        if not arr.flags.writeable:  # torch.from_numpy wants a writable array
+            arr = arr.copy()
+        return {"__ndarray__": torch.from_numpy(arr), "dtype": dt}
     if isinstance(obj, dict):
         return {k: _pack(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

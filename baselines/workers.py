@@ -146,6 +146,7 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
         os.truncate(part_path, state["csv_bytes"])
         next_ckpt = int(state["next_checkpoint"])
         elapsed0 = float(state["elapsed"])
+        del state  # the loaded copy is as large as the live replay (GBs on 14x14)
     else:
         with open(part_path, "w") as f:
             f.write("iteration," + CSV_HEADER)
