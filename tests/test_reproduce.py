@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -127,6 +126,12 @@ def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
     _assert_checkpointed_where_it_stopped(csv.parent)
 
 
+def _wait_for_rows(csv: Path, size: int = 2000, timeout: float = 60.0) -> None:
+    t0 = time.time()
+    while (not csv.exists() or csv.stat().st_size < size) and time.time() - t0 < timeout:
+        time.sleep(0.05)
+
+
 def _assert_checkpointed_where_it_stopped(run_dir):
     # the stop wrote a checkpoint (none is scheduled this early) that holds every row
     from baselines.checkpoint import load_checkpoint
@@ -136,22 +141,15 @@ def _assert_checkpointed_where_it_stopped(run_dir):
     assert 0 < min(state["trainer"]["episodes_done"]) < 500  # the first scheduled one
 
 
-def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path):
+def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path, start_cli):
     # Ctrl-C reaches the whole process group; the pool used to hand the next setting to
     # the worker whose setting had just stopped, and the grid ran on
     root = tmp_path / "grid"
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "reproduce", "--out",
-                             str(root), "--grid-sizes", "10", "--demos", "0", "--algos", "q",
-                             "sarsa", "--seeds", "2", "--episodes", "3000", "--jobs", "1",
-                             "--no-progress"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True,  # its own group, as a terminal gives it
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    t0 = time.time()
-    while (not csv.exists() or csv.stat().st_size < 2000) and time.time() - t0 < 60:
-        time.sleep(0.05)
+    proc = start_cli("reproduce", "--out", root, "--grid-sizes", "10", "--demos", "0",
+                     "--algos", "q", "sarsa", "--seeds", "2", "--episodes", "3000",
+                     "--jobs", "1", "--no-progress", own_group=True, stderr=subprocess.PIPE)
+    _wait_for_rows(csv)
     os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)
@@ -166,17 +164,12 @@ def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path):
     _assert_checkpointed_where_it_stopped(csv.parent)
 
 
-def test_settings_die_with_a_killed_grid(tmp_path):
+def test_settings_die_with_a_killed_grid(tmp_path, start_cli):
     root = tmp_path / "grid"
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "reproduce", "--out",
-                             str(root), "--grid-sizes", "10", "--demos", "0", "--algos", "q",
-                             "--seeds", "2", "--episodes", "3000", "--no-progress"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.time()
-    while (not csv.exists() or csv.stat().st_size < 2000) and time.time() - t0 < 60:
-        time.sleep(0.05)
+    proc = start_cli("reproduce", "--out", root, "--grid-sizes", "10", "--demos", "0",
+                     "--algos", "q", "--seeds", "2", "--episodes", "3000", "--no-progress")
+    _wait_for_rows(csv)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     time.sleep(1.0)

@@ -145,14 +145,11 @@ def test_same_seeds_same_csv(tmp_path):
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_resume_after_sigkill_is_identical(tmp_path, workers):
+def test_resume_after_sigkill_is_identical(tmp_path, workers, start_cli):
     args = ["--algo", "q", "--demos", "2", "--seeds", "2", "--episodes", "60",
             "--checkpoint-every", "5", "--workers", str(workers), "--no-progress"]
     full, killed = tmp_path / "full", tmp_path / "killed"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "train", *args,
-                             "--out", str(killed)], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = start_cli("train", *args, "--out", killed)
     ckpt = worker_dir(killed, workers - 1) / CHECKPOINT
     t0 = time.time()
     while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 60:
@@ -176,18 +173,13 @@ def test_resume_after_sigkill_is_identical(tmp_path, workers):
 
 @pytest.mark.parametrize("workers", [1, 2])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
-def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(tmp_path, workers,
-                                                                                sig):
+def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(
+        tmp_path, workers, sig, start_cli):
     # no checkpoint is scheduled before the end: one on disk is the stop's own
     args = ["--algo", "q", "--demos", "2", "--seeds", "2", "--episodes", "100",
             "--checkpoint-every", "1000", "--workers", str(workers), "--no-progress"]
     full, stopped = tmp_path / "full", tmp_path / "stopped"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "baselines.cli", "train", *args,
-                             "--out", str(stopped)], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True,  # its own group, as a terminal gives it
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = start_cli("train", *args, "--out", stopped, own_group=True, stderr=subprocess.PIPE)
     csv = stopped / "episodes.csv"
     t0 = time.time()
     while (not csv.exists() or len(csv.read_text().splitlines()) < 11) and \
