@@ -324,11 +324,12 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     ``workers``: processes per setting (its seeds split between them). It is part of
     each setting's identity, not the grid's: a setting started with other workers is
     refused, a finished one is kept whatever it used. An invocation that stops early
-    (Ctrl-C, or a setting's error) stops the running settings with it, at their last
-    checkpoints, from which the next invocation resumes them."""
+    (Ctrl-C, SIGTERM, or a setting's error) stops the running settings with it, each
+    with a checkpoint written where it stopped, from which the next invocation resumes."""
     from tqdm import tqdm
 
     from baselines.checkpoint import write_json_atomic
+    from baselines.workers import sigterm_interrupts
 
     root = Path(root)
     options = grid_options() if options is None else options
@@ -395,21 +396,22 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
             _terminate_pool(pool)
     last_record = time.perf_counter()
     try:
-        while running or queue:
-            for s, result in wait(timeout=2.0):
-                results[s.name] = result
-            if time.perf_counter() - last_record >= WALL_RECORD_EVERY_S:
-                record_wall()
-                last_record = time.perf_counter()
-            finished = len(settings) - len(todo) + len(results)
-            bar.set_description(f"{finished}/{len(settings)} settings done")
-            done_eps = len(results) * seeds * episodes + sum(
-                _episodes_done(root, s) for s in running.values())
-            bar.update(max(0, done_eps - bar.n))
-            bar.set_postfix_str(", ".join(s.name for s in running.values()))
+        with sigterm_interrupts():
+            while running or queue:
+                for s, result in wait(timeout=2.0):
+                    results[s.name] = result
+                if time.perf_counter() - last_record >= WALL_RECORD_EVERY_S:
+                    record_wall()
+                    last_record = time.perf_counter()
+                finished = len(settings) - len(todo) + len(results)
+                bar.set_description(f"{finished}/{len(settings)} settings done")
+                done_eps = len(results) * seeds * episodes + sum(
+                    _episodes_done(root, s) for s in running.values())
+                bar.update(max(0, done_eps - bar.n))
+                bar.set_postfix_str(", ".join(s.name for s in running.values()))
     except BaseException:
-        # Ctrl-C, or a setting failed: stop the others now rather than wait hours for them;
-        # each resumes from its last checkpoint when the grid is run again
+        # Ctrl-C, SIGTERM, or a setting failed: stop the others now rather than wait hours
+        # for them; each writes a checkpoint and resumes from it when the grid runs again
         stop()
         raise
     finally:

@@ -124,6 +124,24 @@ def stop_requests():
             signal.signal(sig, handler)
 
 
+@contextmanager
+def sigterm_interrupts():
+    """Within: SIGTERM raises ``KeyboardInterrupt`` as Ctrl-C does.
+
+    For a process that only supervises trainers: its cleanup then asks them to
+    checkpoint and waits for them, where SIGTERM's default would kill it at once and its
+    trainers with it (they die with their parent). Off the main thread: no change.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, emit) -> None:
     """Train the runs ``seeds`` in folder ``wdir``; report rows and progress via ``emit``.
 
@@ -385,28 +403,22 @@ def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merg
         p.start()
         child_end.close()
         procs[w], conns[parent_end] = p, w
-    # this process only merges: a SIGTERM here stops it like Ctrl-C, so that the
-    # workers are asked to checkpoint (below) before it exits
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous_sigterm = signal.signal(signal.SIGTERM, signal.default_int_handler) \
-        if main_thread else None
     try:
-        while conns:
-            for c in wait(list(conns), timeout=5.0):
-                w = conns[c]
-                try:
-                    msg = c.recv()
-                except EOFError:
-                    del conns[c]
-                    procs[w].join(5)
-                    if merger.horizon[w] != math.inf:
-                        raise TrainError(f"worker {w} exited unexpectedly "
-                                         f"(exit code {procs[w].exitcode})") from None
-                    continue
-                merger.handle(msg)
+        with sigterm_interrupts():  # this process only merges
+            while conns:
+                for c in wait(list(conns), timeout=5.0):
+                    w = conns[c]
+                    try:
+                        msg = c.recv()
+                    except EOFError:
+                        del conns[c]
+                        procs[w].join(5)
+                        if merger.horizon[w] != math.inf:
+                            raise TrainError(f"worker {w} exited unexpectedly "
+                                             f"(exit code {procs[w].exitcode})") from None
+                        continue
+                    merger.handle(msg)
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous_sigterm)
         for p in procs.values():
             if p.is_alive():
                 p.terminate()  # SIGTERM: the worker checkpoints, then exits

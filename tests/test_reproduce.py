@@ -141,16 +141,22 @@ def _assert_checkpointed_where_it_stopped(run_dir):
     assert 0 < min(state["trainer"]["episodes_done"]) < 500  # the first scheduled one
 
 
-def test_ctrl_c_stops_the_grid_and_starts_no_other_setting(tmp_path, start_cli):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"])
+def test_a_stopped_grid_checkpoints_its_setting_and_starts_no_other(tmp_path, start_cli, sig):
     # Ctrl-C reaches the whole process group; the pool used to hand the next setting to
-    # the worker whose setting had just stopped, and the grid ran on
+    # the worker whose setting had just stopped, and the grid ran on. SIGTERM (how a
+    # background grid is stopped) reaches the parent alone, whose default was to die
+    # and take its settings with it, without their checkpoints.
     root = tmp_path / "grid"
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
     proc = start_cli("reproduce", "--out", root, "--grid-sizes", "10", "--demos", "0",
                      "--algos", "q", "sarsa", "--seeds", "2", "--episodes", "3000",
                      "--jobs", "1", "--no-progress", own_group=True, stderr=subprocess.PIPE)
     _wait_for_rows(csv)
-    os.killpg(proc.pid, signal.SIGINT)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     try:
         _, err = proc.communicate(timeout=60)
     finally:
