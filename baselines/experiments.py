@@ -423,7 +423,8 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
 
 
 def _terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
-    """Kill the pool's processes (their settings' own worker processes die with them)."""
+    """SIGTERM to the pool's processes: a running setting checkpoints where it is and
+    stops (:func:`baselines.workers.stop_requests`), an idle process exits."""
     if hasattr(pool, "terminate_workers"):  # Python >= 3.14
         pool.terminate_workers()
         return
