@@ -190,7 +190,11 @@ def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(
         os.killpg(proc.pid, sig)  # Ctrl-C: every process of the group
     else:
         proc.send_signal(sig)  # the parent alone: it must stop its workers
-    _, err = proc.communicate(timeout=60)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:  # a run that did not stop must not outlive the test
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and "--resume" in err.decode()
     from baselines.checkpoint import load_checkpoint
 
