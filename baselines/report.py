@@ -274,6 +274,8 @@ def write_report(root: Path, docs: Path) -> Path:
         copy_dir.mkdir(exist_ok=True)
         for name in results:
             shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
+        if (root / "grid.json").exists():  # its wall times outlive the run folder
+            shutil.copy2(root / "grid.json", copy_dir / "grid.json")
     figure(results, docs / "figures" / "fig4.png")
     any_r = next(iter(results.values()))
     learners = [r for r in results.values() if r["kind"] == "learner"]

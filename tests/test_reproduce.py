@@ -215,9 +215,12 @@ def test_report_has_every_table_the_paper_values_and_the_figure(tiny_grid, tmp_p
     assert f"| {base['curve_sd']:.0f} / 80 | {base['curve_best']:.0f} / 1387 |" in text
     assert (docs / "figures" / "fig4.png").stat().st_size > 10_000
     assert sorted(p.name for p in (docs / "results").glob("*.json")) == sorted(
-        f"{n}.json" for n in results)
-    # the report can be rebuilt from the copied compact results alone
-    assert write_report(docs / "results", tmp_path / "docs2").read_text().count("## Table") == 6
+        [f"{n}.json" for n in results] + ["grid.json"])
+    # the report can be rebuilt from the copied compact results alone, wall times included
+    rebuilt = write_report(docs / "results", tmp_path / "docs2").read_text()
+    assert rebuilt.count("## Table") == 6
+    wall_line = next(line for line in text.splitlines() if "recorded in `grid.json`" in line)
+    assert wall_line in rebuilt
 
 
 def test_cli_report_on_an_empty_folder_is_a_clear_error(tmp_path, capsys):
