@@ -217,7 +217,7 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
     result = dict(kind="learner", setting=setting.name, grid_size=setting.grid_size,
                   demos=setting.demos, algo=setting.algo, episodes=cfg["episodes"],
                   fire_config=cfg["fire_config"], learner=cfg["learner"],
-                  wall_s=float(stats["elapsed_s"]), **summary)
+                  wall_s=float(stats["elapsed_s"]), workers=cfg["workers"], **summary)
     result_path.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(result_path, result)
     return result

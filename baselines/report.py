@@ -282,6 +282,9 @@ def write_report(root: Path, docs: Path) -> Path:
     seeds = sorted({len(r["final_mean"]) for r in learners}) or [len(any_r["final_mean"])]
     episodes = sorted({r["episodes"] for r in results.values()})
     wall = sum(r.get("wall_s", 0.0) for r in learners)
+    # a setting run with --workers k kept k processes busy for its wall time
+    process_s = sum(r.get("wall_s", 0.0) * r.get("workers", 1) for r in learners)
+    split = sorted(r["setting"] for r in learners if r.get("workers", 1) > 1)
     lines = [
         "# Reproduction of Hammond et al.: Tables II–VII and Fig. 4",
         "",
@@ -331,9 +334,13 @@ def write_report(root: Path, docs: Path) -> Path:
     if notes.exists():
         lines += ["", f"The investigation is in [{NOTES}]({NOTES})."]
     lines += ["", "## Cost", "",
-              f"Training wall time summed over the settings: {wall / 3600:.2f} h "
-              f"(each setting trains its seeds stacked in one process of one thread; "
+              f"Training wall time summed over the settings: {wall / 3600:.2f} h; "
+              f"process time {process_s / 3600:.2f} h (a setting trains its seeds stacked "
+              f"in one process of one thread, or split over `--workers` processes; "
               f"`ffire reproduce` runs `--jobs` settings at once)."]
+    if split:
+        lines.append("Settings split over more than one process: "
+                     + ", ".join(f"`{s}`" for s in split) + ".")
     grid = root / "grid.json"
     if grid.exists():
         g = json.loads(grid.read_text())

@@ -297,10 +297,16 @@ def test_a_setting_can_use_two_worker_processes(tmp_path):
     root = tmp_path / "w2"
     (r,) = reproduce(root, settings, workers=2, jobs=1, backend="local", progress=False, **TINY)
     cfg = json.loads((root / "settings" / r["setting"] / "config.json").read_text())
-    assert cfg["workers"] == 2 and len(r["final_mean"]) == 2
+    assert cfg["workers"] == 2 and r["workers"] == 2 and len(r["final_mean"]) == 2
     # a finished setting is kept whatever workers a later invocation asks for
     assert reproduce(root, settings, workers=1, jobs=1, backend="local", progress=False,
                      **TINY) == [r]
+    # the report counts its process time twice over its wall time and names it
+    path = root / RESULTS / f"{r['setting']}.json"
+    path.write_text(json.dumps(dict(r, wall_s=5400.0)))
+    text = write_report(root, tmp_path / "docs").read_text()
+    assert "summed over the settings: 1.50 h; process time 3.00 h" in text
+    assert f"more than one process: `{r['setting']}`." in text
 
 
 def test_curve_summary_finds_the_peak_and_the_fall():
