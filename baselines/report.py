@@ -270,12 +270,13 @@ def write_report(root: Path, docs: Path) -> Path:
     docs.mkdir(parents=True, exist_ok=True)
     copy_dir = docs / "results"
     src_dir = root / "results" if (root / "results").is_dir() else root
+    grid_file = root / "grid.json"  # the invocations' wall times (ffire reproduce)
     if copy_dir.resolve() != src_dir.resolve():
         copy_dir.mkdir(exist_ok=True)
         for name in results:
             shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
-        if (root / "grid.json").exists():  # its wall times outlive the run folder
-            shutil.copy2(root / "grid.json", copy_dir / "grid.json")
+        if grid_file.exists():  # so that the wall times outlive the run folder
+            shutil.copy2(grid_file, copy_dir / grid_file.name)
     figure(results, docs / "figures" / "fig4.png")
     any_r = next(iter(results.values()))
     learners = [r for r in results.values() if r["kind"] == "learner"]
@@ -341,9 +342,8 @@ def write_report(root: Path, docs: Path) -> Path:
     if split:
         lines.append("Settings split over more than one process: "
                      + ", ".join(f"`{s}`" for s in split) + ".")
-    grid = root / "grid.json"
-    if grid.exists():
-        g = json.loads(grid.read_text())
+    if grid_file.exists():
+        g = json.loads(grid_file.read_text())
         if g.get("wall_s_sessions"):
             lines.append(f"Wall time recorded in `grid.json` by the `ffire reproduce` "
                          f"invocations: {sum(g['wall_s_sessions']) / 3600:.2f} h over "
