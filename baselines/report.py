@@ -36,6 +36,8 @@ PAPER_MEANS = {
     (14, 1000): {"q": -459, "sarsa": 1057, "dueling-q": 522, "dueling-sarsa": 1713},
 }
 PAPER_BASELINE = {10: 1129, 14: 1152}
+# The cost target set for the reproduction: the whole grid within 2.5 h on a 2-core machine.
+TARGET_HOURS, TARGET_CORES = 2.5, 2
 # The tables' "Std. Dev." and "Best Reward": the standard deviation and maximum over the
 # last 2500 episodes of the mean over runs of each episode (only that reading fits the
 # baseline's 80 and 1387: see experiments.summarize_episodes). Table VI's Q-network
@@ -265,6 +267,24 @@ def reproduce_flags(results: dict) -> str:
     return "".join(flags)
 
 
+def cost_against_target(learners: list[dict], process_s: float) -> str:
+    """The grid's cost as wall time on the target machine's cores, against the target.
+
+    Process time / cores is a lower bound: the cores kept busy from start to end.
+    """
+    cells = {(n, d, a) for (n, d), means in PAPER_MEANS.items() for a in means}
+    done = {(r["grid_size"], r["demos"], r["algo"]) for r in learners}
+    whole = cells <= done
+    hours = process_s / 3600 / TARGET_CORES
+    verdict = ("missed" if hours > TARGET_HOURS else
+               "met" if whole else "not known until the whole grid has run")
+    k = len(learners)
+    what = "the whole grid" if whole else f"the {k} setting{'s' * (k != 1)} run so far"
+    return (f"Training {what} takes at least {hours:.2f} h of wall time on {TARGET_CORES} cores "
+            f"(process time / {TARGET_CORES}: both cores busy throughout); the target is "
+            f"{TARGET_HOURS} h for the whole grid: {verdict}.")
+
+
 def write_report(root: Path, docs: Path) -> Path:
     results = load_results(root)
     docs.mkdir(parents=True, exist_ok=True)
@@ -342,6 +362,7 @@ def write_report(root: Path, docs: Path) -> Path:
     if split:
         lines.append("Settings split over more than one process: "
                      + ", ".join(f"`{s}`" for s in split) + ".")
+    lines.append(cost_against_target(learners, process_s))
     if grid_file.exists():
         g = json.loads(grid_file.read_text())
         if g.get("wall_s_sessions"):
