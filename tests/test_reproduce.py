@@ -310,8 +310,9 @@ def test_a_setting_can_use_two_worker_processes(tmp_path):
     # 3 process-hours are 1.5 h on 2 cores: under the 2.5 h target, but the grid is not whole
     assert ("Training the 1 setting run so far takes at least 1.50 h of wall time on 2 cores"
             in text and "whole grid: not known until the whole grid has run." in text)
-    path.write_text(json.dumps(dict(r, wall_s=9000.0)))  # 5 process-hours: already over
-    assert "at least 2.50 h" in write_report(root, tmp_path / "docs").read_text()
+    path.write_text(json.dumps(dict(r, wall_s=9000.0)))  # 2.50 h is on the target, not over
+    assert "at least 2.50 h of wall time on 2 cores" in (
+        text := write_report(root, tmp_path / "docs").read_text()) and ": not known" in text
     path.write_text(json.dumps(dict(r, wall_s=9036.0)))
     assert "at least 2.51 h of wall time on 2 cores" in (
         text := write_report(root, tmp_path / "docs").read_text()) and ": missed." in text
@@ -325,7 +326,7 @@ def test_report_judges_the_cost_target_once_the_whole_grid_has_run(tmp_path):
     folder = tmp_path / "whole"
     folder.mkdir()
     cells = [(n, d, a) for (n, d), means in PAPER_MEANS.items() for a in means]
-    for i, (n, d, a) in enumerate(cells):  # 24 settings of 6 process-minutes each
+    for n, d, a in cells:  # 24 settings of 6 process-minutes each
         name = f"N{n}_d{d}_{a}"
         (folder / f"{name}.json").write_text(json.dumps(
             dict(r, setting=name, grid_size=n, demos=d, algo=a, wall_s=360.0, workers=1)))
