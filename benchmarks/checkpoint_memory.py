@@ -1,9 +1,8 @@
 """Memory of a checkpoint: what saving and resuming cost on top of the live replay.
 
-Prints, never asserts. With demonstrations the replay is unbounded (SPEC §3): a 14x14
-run of the grid ends holding ~1.3 M transitions per seed, ~2.5 GB for its 10 seeds, and
-two such settings at once filled this 24 GB machine until the kernel killed one while
-it wrote a checkpoint. This fills the replay of 10 stacked 14x14 runs with
+Prints, never asserts. With demonstrations the replay is unbounded (docs/baselines.md):
+a 14x14 run of the grid ends holding ~1.3 M transitions per seed, ~2.5 GB for its 10
+seeds, so every extra copy a checkpoint makes counts. This fills the replay of 10 stacked 14x14 runs with
 ``--transitions`` random transitions each, then measures, as multiples of the replay's
 own bytes (the reference, in the same process):
 
@@ -25,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint,
-                                  save_checkpoint)
-from baselines.learner import LearnerConfig
-from baselines.train import Trainer
+from baselines.learning.config import LearnerConfig
+from baselines.learning.trainer import Trainer
+from baselines.runs.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_checkpoint,
+                                       save_checkpoint)
 from ffire_marl.config import FireConfig
 
 SEEDS = list(range(10))

@@ -25,8 +25,9 @@ import time
 import numpy as np
 import torch
 
-from baselines.learner import LearnerConfig, StackedAdam, flush_denormals
-from baselines.networks import StackedMLP
+from baselines.learning.adam import StackedAdam, flush_denormals
+from baselines.learning.config import LearnerConfig
+from baselines.learning.networks import StackedMLP
 
 R, D = 10, 3 * 14 * 14
 
@@ -58,8 +59,8 @@ def adam_step_ms(fraction: float, flush: bool, repeats: int) -> float:
 
 
 def continue_checkpoint(path: str, iterations: int) -> None:
-    from baselines.checkpoint import load_checkpoint
-    from baselines.train import Trainer
+    from baselines.learning.trainer import Trainer
+    from baselines.runs.checkpoint import load_checkpoint
     from ffire_marl.config import FireConfig
 
     state = load_checkpoint(path)

@@ -6,7 +6,8 @@ Measures, for N = 10 and 14, on one core:
   * the PettingZoo parallel env (B = 1) under random valid actions (fresh episodes on end);
   * the batched core at B = 1, 64, 1024 under random actions, resetting finished envs.
 Prints steps/s and the ratio to the batched core at B = 1 measured in the same process,
-and to the authors' simulator (about 4,100 steps/s on 10 x 10, SPEC). Never asserts.
+and to the authors' simulator (about 4,100 steps/s on 10 x 10, docs/environment.md).
+Never asserts.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 from ffire_marl import FireConfig, FireCore, forest_fire_v0
 
-AUTHORS_STEPS_PER_S = 4100.0  # their simulator on 10x10, single-threaded (SPEC)
+AUTHORS_STEPS_PER_S = 4100.0  # their simulator on 10x10, single-threaded
 
 
 def time_loop(step, seconds: float) -> tuple[int, float]:

@@ -22,17 +22,21 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from baselines.learner import LearnerConfig, StackedLearner
-from baselines.networks import reference_module
-from baselines.replay import Batch, RunStreams, StackedReplay
-from baselines.train import Trainer
+from baselines.learning.config import LearnerConfig
+from baselines.learning.learner import StackedLearner
+from baselines.learning.replay import Batch, RunStreams, StackedReplay
+from baselines.learning.trainer import Trainer
 from ffire_marl.config import FireConfig
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference import reference_module, whole_stack  # noqa: E402  (the tests' references)
 
 
 def _replay(R: int, D: int, T: int = 4000, seed: int = 0) -> StackedReplay:
@@ -109,8 +113,8 @@ def reference_updates_per_s(algo: str, seconds: float, D: int = 300) -> float:
 
 def update_time_by_active_runs(algo: str, R: int = 10, D: int = 300, reps: int = 200) -> dict:
     """Seconds per update with k of R runs training (the last k), best of ``reps``: the
-    segments the learner computes vs the whole stack (how it was computed before)."""
-    import baselines.learner as learner_mod
+    segments the learner computes vs the whole stack."""
+    import baselines.learning.learner as learner_mod
 
     cfg = LearnerConfig.for_algo(algo)
     learner = StackedLearner(cfg, R, D, init_seeds=list(range(R)))
@@ -122,7 +126,7 @@ def update_time_by_active_runs(algo: str, R: int = 10, D: int = 300, reps: int =
         mask = np.arange(R) >= R - k
         best = {}
         for name, segments in (("segments", learner_mod.run_segments),
-                               ("whole", learner_mod.whole_stack)):
+                               ("whole", whole_stack)):
             learner_mod.run_segments, saved = segments, learner_mod.run_segments
             try:
                 learner.update(batch, mask)
@@ -176,8 +180,7 @@ def main() -> None:
         ups = stacked_updates_per_s(args.algo, R, args.seconds)
         print(f"  stacked learner R={R:<4d}               {ups:10.0f} updates/s  "
               f"({ups / ref:5.1f}x the reference)")
-    print("  one update, k of 10 runs training (best of 200; 'whole' = every run computed, "
-          "as before segments):")
+    print("  one update, k of 10 runs training (best of 200; 'whole' = every run computed):")
     for k, t in update_time_by_active_runs(args.algo).items():
         print(f"    k={k:<2d} segments {t['segments'] * 1e6:7.0f} us, whole stack "
               f"{t['whole'] * 1e6:7.0f} us  (x{t['whole'] / t['segments']:4.2f})")

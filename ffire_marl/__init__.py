@@ -1,22 +1,25 @@
 """ffire_marl: a forest-fire-control simulator for (multi-agent) reinforcement learning."""
 
-from ffire_marl.config import PAPER, FireConfig
+from ffire_marl.config import IMPLEMENTATION, PAPER, PRESETS, FireConfig, preset
 from ffire_marl.core import FireCore
 
 # adapters (thin views of FireCore)
 from ffire_marl import forest_fire_v0  # noqa: E402  (PettingZoo: parallel_env / raw_env / env)
 from ffire_marl.gym_env import ENV_ID, ForestFireEnv, ForestFireVectorEnv  # noqa: E402
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 __all__ = [
     "ENV_ID",
     "FireConfig",
     "FireCore",
     "ForestFireEnv",
     "ForestFireVectorEnv",
+    "IMPLEMENTATION",
     "PAPER",
+    "PRESETS",
     "__version__",
     "forest_fire_v0",
+    "preset",
 ]
 
 

@@ -1,8 +1,12 @@
-"""Every rule parameter of the simulator in one frozen dataclass (SPEC §1).
+"""Every rule parameter of the simulator in one frozen dataclass, and the two presets.
 
-The defaults are the *paper preset*, which follows the authors' published
-implementation (it produced the paper's tables). Where the paper's text says
-otherwise, the text's behaviour is a named option; see ``docs/environment.md``.
+``FireConfig()`` is the **paper** preset: the simulator with the numbers of the
+authors' implementation and the observation as the paper describes it (plane 2:
+1 = dug). The **implementation** preset differs in one field: plane 2 as the authors'
+code fed it (1 = *not* dug), which is what produced the paper's tables. Both score a
+step with the implementation's one reward by priority; the paper's text's summed
+rewards are ``reward_mode="sum"``. ``docs/environment.md`` lists every rule and every
+point where the text and the implementation differ.
 """
 
 from __future__ import annotations
@@ -59,6 +63,9 @@ class FireConfig:
     """Multiplies the heat ("wind speed"); 0.54 x 0.3 = 0.162 per neighbour per step."""
     ignition_threshold: float = 3.0
     """A cell ignites when its temperature is strictly greater than this."""
+    ignition_temperature: float | None = None
+    """Temperature of the cell the fire starts in; None = ignition_threshold + 1 (the
+    implementation). A burning cell's temperature is never read again."""
     fuel: float = 20.0
     """Fuel of every cell; a burning cell loses 1 per step and burns out at <= 0."""
     start_radii: tuple[int, ...] = (1, 2, 3)
@@ -72,7 +79,8 @@ class FireConfig:
     """k > 1 only. 'team': every bulldozer gets the same reward, counting any death;
     'individual': the death penalty goes only to the bulldozer that died."""
     invert_dug_plane: bool = False
-    """Observation plane 2 as the implementation fed it: 1 = *not* dug."""
+    """Observation plane 2 as the implementation fed it, 1 = *not* dug (the
+    implementation preset); False = 1 = dug, as the paper describes it (the default)."""
     contained_reward: float = 1000.0
     """Paid the first time the fire is found contained (once per episode)."""
     death_reward: float = -1000.0
@@ -91,6 +99,13 @@ class FireConfig:
         """(x, y) = (column, row) of the cell the fire starts in."""
         m = self.grid_size // 2
         return (m, m)
+
+    @property
+    def start_temperature(self) -> float:
+        """Temperature the fire's first cell starts at (see ``ignition_temperature``)."""
+        if self.ignition_temperature is None:
+            return float(self.ignition_threshold) + 1.0
+        return float(self.ignition_temperature)
 
     @property
     def heat_per_step(self) -> float:
@@ -118,6 +133,8 @@ class FireConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "FireConfig":
+        """The config of ``to_dict`` output; a missing field takes its default, so a dict
+        written before a field existed still reads as the rules it ran under."""
         unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise ValueError(f"unknown FireConfig field(s): {sorted(unknown)}")
@@ -143,6 +160,11 @@ class FireConfig:
                 raise ValueError(f"{name} must be a number >= 0, got {v!r}")
         if not isinstance(self.ignition_threshold, (int, float)) or not self.ignition_threshold >= 0:
             raise ValueError(f"ignition_threshold must be a number >= 0, got {self.ignition_threshold!r}")
+        t = self.ignition_temperature
+        if t is not None and (not isinstance(t, (int, float)) or isinstance(t, bool)
+                              or not t > self.ignition_threshold):
+            raise ValueError(f"ignition_temperature must be None or a number above "
+                             f"ignition_threshold ({self.ignition_threshold}), got {t!r}")
         if not isinstance(self.fuel, (int, float)) or not self.fuel > 0:
             raise ValueError(f"fuel must be a number > 0, got {self.fuel!r}")
         radii = tuple(self.start_radii)
@@ -171,5 +193,21 @@ class FireConfig:
             raise ValueError(f"invert_dug_plane must be a bool, got {self.invert_dug_plane!r}")
 
 
-PAPER = FireConfig()
-"""The paper preset on 10 x 10 (use ``PAPER.replace(grid_size=14)`` for 14 x 14)."""
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"invert_dug_plane": False},
+    "implementation": {"invert_dug_plane": True},
+}
+"""The fields each named preset sets; every other field keeps its default."""
+
+
+def preset(name: str, **changes: Any) -> FireConfig:
+    """The named preset (``"paper"`` or ``"implementation"``) with ``changes`` applied."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {tuple(PRESETS)}")
+    return FireConfig(**{**PRESETS[name], **changes})
+
+
+PAPER = preset("paper")
+"""The paper preset on 10 x 10, ``FireConfig()`` (``PAPER.replace(grid_size=14)`` for 14 x 14)."""
+IMPLEMENTATION = preset("implementation")
+"""The implementation preset on 10 x 10: the dug plane as the authors' code fed it."""

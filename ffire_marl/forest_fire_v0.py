@@ -94,12 +94,12 @@ After the episode is over (``agents == []``), ``step({})`` returns five empty di
 from ffire_marl import forest_fire_v0
 
 forest_fire_v0.parallel_env(grid_size=10, n_bulldozers=1, max_cycles=None, render_mode=None,
-    heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0, fuel=20.0,
-    start_radii=(1, 2, 3), reward_mode="priority", reward_sharing="team",
-    invert_dug_plane=False, contained_reward=1000.0, death_reward=-1000.0,
-    burnout_reward=1000.0, step_reward=-1.0)
-# or, equivalently, with a prepared rule set:
-forest_fire_v0.parallel_env(config=FireConfig(...), render_mode=None)
+    heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0,
+    ignition_temperature=None, fuel=20.0, start_radii=(1, 2, 3), reward_mode="priority",
+    reward_sharing="team", invert_dug_plane=False, contained_reward=1000.0,
+    death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0)
+# or, equivalently, with a prepared rule set (a preset, say):
+forest_fire_v0.parallel_env(config=ffire_marl.preset("implementation"), render_mode=None)
 ```
 
 Every keyword except ``render_mode`` and ``config`` is a field of
@@ -116,11 +116,14 @@ Every keyword except ``render_mode`` and ``config`` is a field of
 
 `start_radii`: radii of the rings around the fire a bulldozer may start on.
 
-`heat_potential`, `heat_factor`, `ignition_threshold`, `fuel`: the fire model.
+`heat_potential`, `heat_factor`, `ignition_threshold`, `ignition_temperature`, `fuel`:
+the fire model.
 
 `reward_mode`, `reward_sharing`, `*_reward`: the reward (see Rewards).
 
-`invert_dug_plane`: observation plane 2 as 1 = not dug (the authors' code).
+`invert_dug_plane`: observation plane 2 as 1 = not dug (the authors' code; the
+``implementation`` preset). The default, 1 = dug, is the paper's description (the
+``paper`` preset).
 
 ``reset(seed=None, options=None)``: ``seed`` seeds the start-cell stream (the same seed
 gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
@@ -130,11 +133,12 @@ gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
 ## Version History
 
 * v0: Initial release (ffire_marl 0.1.0)
+* v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets and the
+  ``ignition_temperature`` field; every default gives the same episodes bit for bit.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -147,88 +151,10 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
+from ffire_marl.info import batch_info, bulldozer_info
+from ffire_marl.validate import as_action, as_cell, as_seed, build_config, check_options, check_render_mode
 
-__all__ = ["ForestFireParallelEnv", "build_config", "env", "parallel_env", "raw_env"]
-
-CONFIG_FIELDS = frozenset(f.name for f in dataclasses.fields(FireConfig))
-
-
-# --------------------------------------------------------------------------------------
-# helpers shared with gym_env
-# --------------------------------------------------------------------------------------
-def build_config(config: FireConfig | None = None, **kwargs: Any) -> FireConfig:
-    """A :class:`FireConfig` from either ``config`` or FireConfig field keywords.
-
-    Unknown keywords raise ``TypeError`` naming them; giving both ``config`` and field
-    keywords raises ``ValueError``; impossible values raise FireConfig's ``ValueError``.
-    """
-    unknown = sorted(set(kwargs) - CONFIG_FIELDS)
-    if unknown:
-        raise TypeError(
-            f"unknown keyword argument(s) {unknown}; expected FireConfig fields "
-            f"{sorted(CONFIG_FIELDS)}, config=FireConfig(...) or render_mode"
-        )
-    if config is not None:
-        if not isinstance(config, FireConfig):
-            raise TypeError(f"config must be a FireConfig, got {type(config).__name__}")
-        if kwargs:
-            raise ValueError(
-                f"pass either config=FireConfig(...) or FireConfig field keywords, not both "
-                f"(got config and {sorted(kwargs)})"
-            )
-        return config
-    if isinstance(kwargs.get("start_radii"), (list, np.ndarray)):
-        kwargs["start_radii"] = tuple(
-            int(r) if isinstance(r, np.integer) else r for r in kwargs["start_radii"]
-        )
-    return FireConfig(**kwargs)
-
-
-def as_action(a: Any, who: str) -> int:
-    """``a`` as an int in 0..3, or ``ValueError`` naming ``who`` and the value.
-
-    Accepts Python ints, NumPy integer scalars and 0-d integer arrays; rejects bools,
-    floats (even integral ones) and everything else.
-    """
-    if type(a) is not int:
-        if isinstance(a, (int, np.integer)) and not isinstance(a, bool):
-            a = int(a)  # NumPy integer scalars, int subclasses such as IntEnum
-        elif isinstance(a, np.ndarray) and a.shape == () and a.dtype.kind in "iu":
-            a = int(a)
-        else:
-            raise ValueError(
-                f"action for {who} must be an integer in 0..3 (N, S, E, W), got {a!r} "
-                f"({type(a).__name__})"
-            )
-    if a < 0 or a >= N_ACTIONS:
-        raise ValueError(f"action for {who} must be in 0..3 (N, S, E, W), got {a}")
-    return a
-
-
-def as_seed(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
-    return int(seed)
-
-
-def as_cell(value: Any, who: str, grid_size: int) -> tuple[int, int]:
-    """``value`` as an on-grid ``(x, y)``, or ``ValueError`` naming ``who``."""
-    arr = np.asarray(value)
-    if arr.shape != (2,) or arr.dtype.kind not in "iu":
-        raise ValueError(f"start for {who} must be an (x, y) pair of integers, got {value!r}")
-    x, y = int(arr[0]), int(arr[1])
-    if not (0 <= x < grid_size and 0 <= y < grid_size):
-        raise ValueError(
-            f"start for {who} must lie on the {grid_size}x{grid_size} grid "
-            f"(0..{grid_size - 1}), got {(x, y)}"
-        )
-    return x, y
-
-
-def check_render_mode(render_mode: str | None, modes) -> str | None:
-    if render_mode is not None and render_mode not in modes:
-        raise ValueError(f"render_mode must be None or one of {list(modes)}, got {render_mode!r}")
-    return render_mode
+__all__ = ["ForestFireParallelEnv", "env", "parallel_env", "raw_env"]
 
 
 # --------------------------------------------------------------------------------------
@@ -304,17 +230,15 @@ class ForestFireParallelEnv(ParallelEnv):
     # -- API ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         core = self._core
+        options = check_options(options)
+        if "start" in options and "starts" not in options:
+            raise ValueError(
+                "options: the PettingZoo env takes 'starts': {agent: (x, y)} "
+                "(the Gymnasium env takes 'start')"
+            )
         starts = None
-        if options is not None:
-            if not isinstance(options, Mapping):
-                raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-            if "start" in options and "starts" not in options:
-                raise ValueError(
-                    "options: the PettingZoo env takes 'starts': {agent: (x, y)} "
-                    "(the Gymnasium env takes 'start')"
-                )
-            if options.get("starts") is not None:
-                starts = self._parse_starts(options["starts"])
+        if options.get("starts") is not None:
+            starts = self._parse_starts(options["starts"])
         if seed is not None:
             core.seed(as_seed(seed))
         core.reset(starts=starts)
@@ -376,7 +300,7 @@ class ForestFireParallelEnv(ParallelEnv):
         trunc = bool(res.truncated[0])
         died = res.died[0].tolist()
         rew = res.rewards[0].tolist()
-        observations, infos = self._observe(agents, died)
+        observations, infos = self._observe(agents, res.died)
         rewards, terminations, truncations = {}, {}, {}
         idx = self.agent_name_mapping
         survivors = []
@@ -400,26 +324,13 @@ class ForestFireParallelEnv(ParallelEnv):
             return f"agent {agent!r} is not live (it died or the episode ended); live agents are {self.agents}"
         return f"unknown agent {agent!r}; agents are {self.possible_agents}"
 
-    def _observe(self, agents: list[str], died: list[bool] | None):
+    def _observe(self, agents: list[str], died: np.ndarray | None):
         """Observations and infos for ``agents`` from fresh core arrays (never reused)."""
-        core = self._core
-        obs = core.observe()[0]          # (K, C, N, N), a new array every call
-        masks = core.action_masks()[0]   # (K, 4), a new array every call
-        contained = bool(core.contained[0])
-        n_burning = int(core.n_burning[0])
-        p = float(core.undamaged_fraction[0])
+        obs = self._core.observe()[0]  # (K, C, N, N), a new array every call
+        batch = batch_info(self._core, died)
         idx = self.agent_name_mapping
-        observations, infos = {}, {}
-        for a in agents:
-            k = idx[a]
-            observations[a] = obs[k]
-            infos[a] = {
-                "action_mask": masks[k],
-                "contained": contained,
-                "n_burning": n_burning,
-                "undamaged_fraction": p,
-                "died": False if died is None else died[k],
-            }
+        observations = {a: obs[idx[a]] for a in agents}
+        infos = {a: bulldozer_info(batch, 0, idx[a]) for a in agents}
         return observations, infos
 
     def state(self) -> np.ndarray:

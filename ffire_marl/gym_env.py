@@ -69,11 +69,12 @@ until ``reset(options={"reset_mask": mask})``.
 ## Version History
 
 * v0: Initial release (ffire_marl 0.1.0)
+* v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets and the
+  ``ignition_temperature`` field; every default gives the same episodes bit for bit.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
@@ -86,7 +87,8 @@ from gymnasium.vector.utils import batch_space
 from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
-from ffire_marl.forest_fire_v0 import as_action, as_cell, as_seed, build_config, check_render_mode
+from ffire_marl.info import batch_info, bulldozer_info, vector_info
+from ffire_marl.validate import as_action, as_cell, as_seed, build_config, check_options, check_render_mode
 
 __all__ = ["ENV_ID", "ForestFireEnv", "ForestFireVectorEnv"]
 
@@ -131,13 +133,11 @@ class ForestFireEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         core = self._core
+        options = check_options(options)
         starts = None
-        if options is not None:
-            if not isinstance(options, Mapping):
-                raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-            if options.get("start") is not None:
-                starts = np.array([[as_cell(options["start"], "the bulldozer", self.config.grid_size)]],
-                                  np.int64)
+        if options.get("start") is not None:
+            starts = np.array([[as_cell(options["start"], "the bulldozer", self.config.grid_size)]],
+                              np.int64)
         if seed is not None:
             core.seed(as_seed(seed))
         elif not self._core_seeded:
@@ -145,7 +145,7 @@ class ForestFireEnv(gymnasium.Env):
         self._core_seeded = True
         core.reset(starts=starts)
         self._has_reset = True
-        obs, info = self._observe(False)
+        obs, info = self._observe(None)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -165,22 +165,14 @@ class ForestFireEnv(gymnasium.Env):
         reward = float(res.rewards[0, 0])
         terminated = bool(res.terminated[0])
         truncated = bool(res.truncated[0])
-        obs, info = self._observe(bool(res.died[0, 0]))
+        obs, info = self._observe(res.died)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
 
-    def _observe(self, died: bool):
-        core = self._core
-        obs = core.observe()[0, 0]   # a new array every call
-        info = {
-            "action_mask": core.action_masks()[0, 0],
-            "contained": bool(core.contained[0]),
-            "n_burning": int(core.n_burning[0]),
-            "undamaged_fraction": float(core.undamaged_fraction[0]),
-            "died": died,
-        }
-        return obs, info
+    def _observe(self, died: np.ndarray | None):
+        obs = self._core.observe()[0, 0]  # a new array every call
+        return obs, bulldozer_info(batch_info(self._core, died), 0, 0)
 
     def render(self):
         return self._renderer(self._core, 0)
@@ -239,28 +231,10 @@ class ForestFireVectorEnv(VectorEnv):
 
     # -- reset ----------------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
-        core, B = self._core, self.num_envs
-        mask = None
-        starts = None
-        if options is not None:
-            if not isinstance(options, Mapping):
-                raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-            if options.get("reset_mask") is not None:
-                mask = np.asarray(options["reset_mask"])
-                if mask.shape != (B,) or mask.dtype != np.bool_:
-                    raise ValueError(f"options['reset_mask'] must be a bool array of shape ({B},), "
-                                     f"got {mask.dtype} {mask.shape}")
-            if options.get("starts") is not None:
-                starts = np.asarray(options["starts"])
-                if starts.shape == (B, 1, 2):
-                    starts = starts.reshape(B, 2)
-                if starts.shape != (B, 2) or starts.dtype.kind not in "iu":
-                    raise ValueError(f"options['starts'] must be integers of shape ({B}, 2) "
-                                     f"(x, y per sub-env), got {starts.dtype} {starts.shape}")
-                sel = starts if mask is None else starts[mask]
-                for i, xy in enumerate(sel):
-                    as_cell(xy, f"sub-env {i}", self.config.grid_size)
-                starts = starts.astype(np.int64).reshape(B, 1, 2)
+        core = self._core
+        options = check_options(options)
+        mask = self._reset_mask(options.get("reset_mask"))
+        starts = self._starts(options.get("starts"), mask)
         if seed is not None:
             self._seed(seed, mask)
         elif not self._has_reset:
@@ -273,6 +247,30 @@ class ForestFireVectorEnv(VectorEnv):
         self._has_reset = True
         obs = core.observe().reshape(self._obs_shape)
         return obs, self._infos(None)
+
+    def _reset_mask(self, value: Any) -> np.ndarray | None:
+        if value is None:
+            return None
+        mask = np.asarray(value)
+        if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape "
+                             f"({self.num_envs},), got {mask.dtype} {mask.shape}")
+        return mask
+
+    def _starts(self, value: Any, mask: np.ndarray | None) -> np.ndarray | None:
+        if value is None:
+            return None
+        B = self.num_envs
+        starts = np.asarray(value)
+        if starts.shape == (B, 1, 2):
+            starts = starts.reshape(B, 2)
+        if starts.shape != (B, 2) or starts.dtype.kind not in "iu":
+            raise ValueError(f"options['starts'] must be integers of shape ({B}, 2) "
+                             f"(x, y per sub-env), got {starts.dtype} {starts.shape}")
+        sel = starts if mask is None else starts[mask]
+        for i, xy in enumerate(sel):
+            as_cell(xy, f"sub-env {i}", self.config.grid_size)
+        return starts.astype(np.int64).reshape(B, 1, 2)
 
     def _seed(self, seed: Any, mask: np.ndarray | None) -> None:
         core, B = self._core, self.num_envs
@@ -306,7 +304,7 @@ class ForestFireVectorEnv(VectorEnv):
         rewards = res.rewards[:, 0].copy()
         terminated = res.terminated.copy()
         truncated = res.truncated.copy()
-        died = res.died[:, 0].copy()
+        died = res.died.copy()  # (B, 1)
         if mode is AutoresetMode.NEXT_STEP:
             # sub-envs that ended on the previous step: reset now (the core skipped them, so
             # their reward is 0 and terminated/truncated are False)
@@ -339,15 +337,8 @@ class ForestFireVectorEnv(VectorEnv):
         return obs, rewards, terminated, truncated, infos
 
     def _infos(self, died: np.ndarray | None, mask: np.ndarray | None = None) -> dict[str, Any]:
-        core, B = self._core, self.num_envs
-        m = np.ones(B, np.bool_) if mask is None else mask.copy()
-        return {
-            "action_mask": core.action_masks().reshape(B, N_ACTIONS), "_action_mask": m,
-            "contained": core.contained.copy(), "_contained": m,
-            "n_burning": core.n_burning.copy(), "_n_burning": m,
-            "undamaged_fraction": core.undamaged_fraction, "_undamaged_fraction": m,
-            "died": np.zeros(B, np.bool_) if died is None else died, "_died": m,
-        }
+        """``died``: (B, 1) or None."""
+        return vector_info(batch_info(self._core, died), mask)
 
     # -- render ---------------------------------------------------------------------------
     def render(self):

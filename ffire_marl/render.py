@@ -18,7 +18,8 @@ environment ``b`` of the batch and never changes it.
   pygame is imported only when a window is opened; headless tests use
   ``SDL_VIDEODRIVER=dummy``).
 * :class:`ModeRenderer` -- the ``render()`` of every adapter, by render mode.
-* :func:`save_gif` -- frames from :func:`rgb_array` to an animated GIF with Pillow.
+* :func:`save_gif` -- frames from :func:`rgb_array` to an animated GIF with Pillow
+  (optional, imported when a GIF is written).
 """
 
 from __future__ import annotations
@@ -204,7 +205,11 @@ def save_gif(frames: Iterable[np.ndarray] | Sequence[np.ndarray], path: str | os
     Returns the path as a string. Pillow merges identical consecutive frames into one
     longer frame, so the file may hold fewer frames than given.
     """
-    from PIL import Image  # noqa: PLC0415 (Pillow is a dependency; imported only here)
+    try:
+        from PIL import Image  # noqa: PLC0415 (optional dependency, imported lazily)
+    except ImportError as e:  # pragma: no cover - depends on the installation
+        raise ImportError("save_gif needs Pillow, an optional dependency: pip install pillow "
+                          "(or 'ffire_marl[baselines]')") from e
 
     frames = [np.asarray(f) for f in frames]
     if not frames:

@@ -37,7 +37,19 @@ def randbelow(state, i, n):
     return np.int64(uniform(state, i) * n)
 
 
-def seed_to_state(seed: int) -> np.uint64:
-    """Map any Python int seed to a well-mixed 64-bit stream state."""
-    ss = np.random.SeedSequence(int(seed))
-    return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
+def derive_seed(entropy, bits: int = 64) -> int:
+    """A well-mixed ``bits``-bit integer from an int or a sequence of ints.
+
+    The one seed derivation of the project: a stream state, a run's sub-stream seed and
+    a torch generator's seed all come from here (``numpy.random.SeedSequence``), so two
+    different entropies give unrelated seeds. ``entropy`` ints must be >= 0.
+    """
+    if not 1 <= bits <= 64:
+        raise ValueError(f"bits must be in 1..64, got {bits}")
+    word = np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint64)[0]
+    return int(word) >> (64 - bits)
+
+
+def stream_state(seed) -> np.uint64:
+    """The 64-bit state that starts the stream of ``seed`` (an int or a sequence of ints)."""
+    return np.uint64(derive_seed(seed))

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from baselines.baseline import run_baseline
-from baselines.rollout import EpisodeLog, run_episodes
-from baselines.scripted import ClockwiseAgent, ClockwisePolicy
+from baselines.agents.scripted import run_baseline
+from baselines.agents.rollout import EpisodeLog, run_episodes
+from baselines.agents.scripted import ClockwiseAgent, ClockwisePolicy
 from ffire_marl.config import FireConfig
 from ffire_marl.core import FireCore
 

@@ -1,4 +1,4 @@
-"""Exact, hand-computed cases for the batched core (SPEC §1).
+"""Exact, hand-computed cases for the batched core (the rules of docs/environment.md).
 
 Numbers used below: heat per burning neighbour per step = 0.54 * 0.3 = 0.162, and a
 cell ignites when its temperature is strictly above 3.0; so k burning neighbours
@@ -380,3 +380,60 @@ def test_state_dict_round_trip_continues_the_same_trajectory():
     np.testing.assert_array_equal(core.cell, restored.cell)
     with pytest.raises(ValueError, match="does not fit"):
         FireCore(cfg, num_envs=2).load_state_dict(saved)
+
+
+# --------------------------------------------------------------------------------------
+# presets, the ignition temperature, configs written before a field existed
+# --------------------------------------------------------------------------------------
+def test_the_two_presets_differ_only_in_the_dug_plane():
+    from ffire_marl.config import IMPLEMENTATION, PAPER, PRESETS, preset
+
+    assert PAPER == FireConfig() and not PAPER.invert_dug_plane
+    assert IMPLEMENTATION == FireConfig(invert_dug_plane=True)
+    diff = {k for k, v in PAPER.to_dict().items() if IMPLEMENTATION.to_dict()[k] != v}
+    assert diff == {"invert_dug_plane"} and set(PRESETS) == {"paper", "implementation"}
+    assert preset("implementation", grid_size=14).grid_size == 14
+    with pytest.raises(ValueError, match="unknown preset 'described'"):
+        preset("described")
+
+
+def test_the_fire_starts_at_the_ignition_temperature():
+    for cfg, expected in [(FireConfig(), 4.0), (FireConfig(ignition_threshold=5.0), 6.0),
+                          (FireConfig(ignition_temperature=7.5), 7.5)]:
+        core = FireCore(cfg, num_envs=2, seed=0)
+        core.reset()
+        assert core.temperature[:, 5, 5].tolist() == [expected, expected]
+        assert core.temperature.sum() == 2 * expected  # every other cell starts cold
+    for bad in (3.0, 1.0, True, "hot"):
+        with pytest.raises(ValueError, match="ignition_temperature"):
+            FireConfig(ignition_temperature=bad)
+
+
+def test_a_config_dict_written_before_a_field_existed_reads_with_its_default():
+    d = FireConfig(grid_size=14).to_dict()
+    del d["ignition_temperature"]
+    assert FireConfig.from_dict(d) == FireConfig(grid_size=14)
+
+
+def test_state_dict_holds_the_state_only_and_refuses_what_does_not_fit():
+    core = FireCore(FireConfig(), num_envs=2, seed=1)
+    core.reset()
+    state = core.state_dict()
+    assert set(state) == {"cell", "temperature", "fuel", "pos", "alive", "n_burning", "n_grass",
+                          "contained", "escaped", "done", "steps", "rng_state"}
+    other = FireCore(FireConfig(), num_envs=2, seed=2)
+    other.load_state_dict(dict(state, _stamp=np.zeros(3), _gen=np.zeros(1)))  # scratch: ignored
+    np.testing.assert_array_equal(other.pos, core.pos)
+    with pytest.raises(ValueError, match="does not fit"):
+        other.load_state_dict(dict(state, bogus=np.zeros(2)))
+    with pytest.raises(ValueError, match="does not fit"):
+        other.load_state_dict({k: v for k, v in state.items() if k != "fuel"})
+
+
+def test_changing_the_rules_of_a_core_takes_effect_and_keeps_its_shape():
+    core = make_core()
+    core.config = core.config.replace(max_cycles=2)
+    stay(core, 2)
+    assert core.done[0] and not core.contained[0]
+    with pytest.raises(ValueError, match="cannot change"):
+        core.config = core.config.replace(grid_size=14)

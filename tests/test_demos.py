@@ -1,4 +1,4 @@
-"""Demonstrations (SPEC §2): cut at containment, successes only, file format."""
+"""Demonstrations (docs/baselines.md): cut at containment, successes only, file format."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from baselines.demos import Transitions, generate_demos, load_demos, read_metadata, save_demos
-from baselines.scripted import allowed_actions
+from baselines.agents.demos import Transitions, generate_demos, load_demos, read_metadata, save_demos
+from baselines.agents.scripted import allowed_actions
 from ffire_marl.config import FireConfig
 from ffire_marl.core import FireCore
 
@@ -185,3 +185,18 @@ def test_cli_refuses_non_positive_count(tmp_path, count):
         main(["demos", "--count", count, "--out", str(tmp_path / "x.npz")])
     assert e.value.code == 2
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_a_file_written_before_a_config_field_existed_loads(demos, tmp_path):
+    # a rule field added later takes its default, which is what the file's episodes ran
+    path = save_demos(tmp_path / "d.npz", demos, CFG, seed=3)
+    arrays = dict(np.load(path))
+    meta = json.loads(str(arrays.pop("metadata")))
+    del meta["config"]["ignition_temperature"]
+    old = tmp_path / "old.npz"
+    np.savez(old, metadata=np.array(json.dumps(meta)), **arrays)
+    np.testing.assert_array_equal(load_demos(old, CFG).actions, demos.actions)
+    meta["config"]["bogus_field"] = 1
+    np.savez(old, metadata=np.array(json.dumps(meta)), **arrays)
+    with pytest.raises(ValueError, match="bogus_field"):
+        load_demos(old, CFG)

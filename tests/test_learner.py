@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.learner import ALGOS, LearnerConfig, StackedAdam, StackedLearner
-from baselines.networks import reference_module
-from baselines.replay import Batch, RunStreams, StackedReplay
+from baselines.learning.adam import StackedAdam
+from baselines.learning.config import ALGOS, LearnerConfig
+from baselines.learning.learner import StackedLearner
+from reference import reference_module, replay_contents, whole_stack
+from baselines.learning.replay import Batch, RunStreams, StackedReplay
 
 GAMMA = 0.9
 
@@ -18,8 +20,7 @@ def _batch(D=3):
     b = Batch(1, 3, D)
     b.x_np[:] = np.random.default_rng(0).integers(0, 2, b.x_np.shape)
     b.r_np[0] = [1.0, -1.0, 5.0]
-    b.d_np[0] = [0.0, 0.0, 1.0]
-    b.nd_np[0] = 1.0 - b.d_np[0]
+    b.nd_np[0] = [1.0, 1.0, 0.0]  # the third is terminal
     b.a_np[0] = [3, 0, 2]
     b.a2_np[0] = [0, 2, 1]
     return b
@@ -104,8 +105,7 @@ def _random_batch(R, m, D, seed):
     b = Batch(R, m, D)
     b.x_np[:] = rng.integers(0, 2, b.x_np.shape)
     b.r_np[:] = rng.choice([-1.0, 1000.0, -1000.0, 730.0], size=(R, m))
-    b.d_np[:] = rng.random((R, m)) < 0.2
-    b.nd_np[:] = 1 - b.d_np
+    b.nd_np[:] = rng.random((R, m)) >= 0.2
     b.a_np[:] = rng.integers(0, 4, (R, m))
     b.a2_np[:] = rng.integers(0, 4, (R, m))
     return b
@@ -113,7 +113,7 @@ def _random_batch(R, m, D, seed):
 
 def _slice_batch(b, r):
     out = Batch(1, b.size, b.x_np.shape[2])
-    for k in ("x_np", "a_np", "r_np", "a2_np", "d_np", "nd_np"):
+    for k in ("x_np", "a_np", "r_np", "a2_np", "nd_np"):
         getattr(out, k)[:] = getattr(b, k)[r:r + 1]
     return out
 
@@ -147,7 +147,7 @@ def test_updating_segments_rounds_exactly_as_the_whole_stack(algo, grid, monkeyp
     """A partial mask computes only segments of the stack (views), and that must give
     the very bits the whole-stack computation gives, or results would depend on which
     runs are still training."""
-    import baselines.learner as learner_mod
+    import baselines.learning.learner as learner_mod
 
     R, D, m = 10, 3 * grid * grid, 32
     masks = np.random.default_rng(grid).random((8, R)) < 0.3
@@ -158,7 +158,7 @@ def test_updating_segments_rounds_exactly_as_the_whole_stack(algo, grid, monkeyp
         out = []
         for split in (True, False):
             if not split:
-                monkeypatch.setattr(learner_mod, "run_segments", learner_mod.whole_stack)
+                monkeypatch.setattr(learner_mod, "run_segments", whole_stack)
             cfg = LearnerConfig.for_algo(algo, target_mode=target_mode)
             lr = StackedLearner(cfg, R, D, init_seeds=list(range(R)))
             lr.target.add_(0.05)
@@ -171,7 +171,7 @@ def test_updating_segments_rounds_exactly_as_the_whole_stack(algo, grid, monkeyp
 
 
 def test_run_segments_cover_the_mask_with_ranges_of_two_or_more():
-    from baselines.learner import run_segments
+    from baselines.learning.learner import run_segments
 
     rng = np.random.default_rng(0)
     assert run_segments(np.zeros(10, bool)) == []
@@ -218,7 +218,7 @@ def test_update_matches_nn_module_and_torch_adam(dueling):
         s, s2 = b.x[0, :m], b.x[0, m:]
         with torch.no_grad():
             target = tgt(s).clone()
-            y = b.r[0] + cfg.gamma * (1 - b.d[0]) * tgt(s2).max(dim=1).values
+            y = b.r[0] + cfg.gamma * b.nd[0] * tgt(s2).max(dim=1).values
             target[torch.arange(m), b.a[0]] = y
         opt.zero_grad()
         loss = torch.nn.functional.mse_loss(ref(s), target)  # mean over batch and 4 outputs
@@ -259,7 +259,7 @@ def test_prefill_holds_exactly_the_demos_and_grows_unbounded():
     rp = StackedReplay(2, D, capacity=cap, mode="implementation")
     demo = _demo(80, D, 0)
     rp.prefill(0, **demo)
-    c = rp.contents(0)
+    c = replay_contents(rp, 0)
     for k in demo:
         np.testing.assert_array_equal(c[k], demo[k])
     assert list(rp.sizes()) == [80, 0]
@@ -270,7 +270,7 @@ def test_prefill_holds_exactly_the_demos_and_grows_unbounded():
         rp.add(np.ones(2, bool), o, np.zeros(2, np.int64), np.ones(2, np.float32), o,
                np.zeros(2, np.int64), np.zeros(2, bool))
     assert list(rp.sizes()) == [140, 50]
-    np.testing.assert_array_equal(rp.contents(0)["obs"][:80], demo["obs"])
+    np.testing.assert_array_equal(replay_contents(rp, 0)["obs"][:80], demo["obs"])
 
 
 def test_bounded_mode_evicts_oldest():
@@ -279,12 +279,12 @@ def test_bounded_mode_evicts_oldest():
     demo = _demo(40, D, 2)
     rp.prefill(0, **demo)
     assert rp.sizes()[0] == cap
-    np.testing.assert_array_equal(rp.contents(0)["obs"], demo["obs"][10:])
+    np.testing.assert_array_equal(replay_contents(rp, 0)["obs"], demo["obs"][10:])
     o = np.ones((1, D), np.int8)
     for i in range(5):
         rp.add(np.ones(1, bool), o, np.array([i]), np.zeros(1, np.float32), o, np.zeros(1, np.int64),
                np.zeros(1, bool))
-    c = rp.contents(0)
+    c = replay_contents(rp, 0)
     assert rp.sizes()[0] == cap
     np.testing.assert_array_equal(c["obs"][:25], demo["obs"][15:])
     np.testing.assert_array_equal(c["actions"][25:], np.arange(5))
@@ -305,7 +305,6 @@ def test_sampling_is_without_replacement_and_gathers_right_rows():
         assert len(set(idx.tolist())) == 32 and idx.min() >= 0 and idx.max() < 40
         np.testing.assert_array_equal(b.x_np[0, :32], demo["obs"][idx])
         np.testing.assert_array_equal(b.x_np[0, 32:], demo["next_obs"][idx])
-        np.testing.assert_array_equal(b.d_np[0], demo["dones"][idx])
         np.testing.assert_array_equal(b.nd_np[0], 1 - demo["dones"][idx])
         assert len(set(b.idx[1].tolist())) == 32
     with pytest.raises(ValueError):
@@ -322,8 +321,8 @@ def test_replay_state_roundtrip():
     rp2 = StackedReplay(2, D, capacity=20)
     rp2.load_state_dict(rp.state_dict())
     for r in range(2):
-        for k, v in rp.contents(r).items():
-            np.testing.assert_array_equal(rp2.contents(r)[k], v)
+        for k, v in replay_contents(rp, r).items():
+            np.testing.assert_array_equal(replay_contents(rp2, r)[k], v)
 
 
 def _subnormal_count(t: torch.Tensor) -> int:
@@ -336,8 +335,8 @@ def test_flushing_subnormals_leaves_training_unchanged(algo):
     """Late in a long run many Adam moments are subnormal (14 % of them by episode 3,000
     on 14x14); ``flush_denormals`` makes them cheap. Put a run into that state by hand,
     continue it with and without flushing: the episodes and weights must not change."""
-    from baselines.learner import flush_denormals
-    from baselines.train import Trainer
+    from baselines.learning.adam import flush_denormals
+    from baselines.learning.trainer import Trainer
     from ffire_marl.config import FireConfig
 
     tr = Trainer(FireConfig(), LearnerConfig.for_algo(algo), [0, 1], 10**6, demos=5)

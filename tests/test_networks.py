@@ -5,7 +5,8 @@ import math
 import pytest
 import torch
 
-from baselines.networks import StackedMLP, reference_module
+from baselines.learning.networks import StackedMLP
+from reference import reference_module
 
 
 def _params(net, seed=0, noise=0.3):

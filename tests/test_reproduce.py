@@ -13,9 +13,12 @@ import numpy as np
 import pytest
 
 from baselines import cli
-from baselines.experiments import (RESULTS, Setting, grid, grid_options, reproduce,
-                                   setting_config, summarize_episodes)
-from baselines.report import PAPER_MEANS, load_results, seed_stats, write_report
+from baselines.experiments.grid import RESULTS, reproduce
+from baselines.experiments.paper import MEANS as PAPER_MEANS
+from baselines.experiments.protocol import Setting, grid, grid_options, setting_config
+from baselines.experiments.report import load_results, write_report
+from baselines.experiments.statistics import seed_stats
+from baselines.experiments.summaries import summarize_episodes
 
 TINY = dict(seeds=2, episodes=12, last=5)
 
@@ -75,9 +78,9 @@ def test_rerun_skips_finished_settings_and_refuses_other_options(tiny_grid):
 
 
 def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
-    # grids end by being killed at the end of a sitting: grid.json must already hold the
-    # invocation's wall time, and a later invocation adds its own entry
-    from baselines import experiments
+    # a long grid may end by being killed: grid.json must already hold the invocation's
+    # wall time, and a later invocation adds its own entry
+    from baselines.experiments import grid as experiments
 
     root = tmp_path / "grid"
     settings = grid([10], [0], ["q"])
@@ -87,7 +90,7 @@ def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
 
     def episodes_done(*args):  # called by the parent's progress loop while a setting runs
         seen.append(json.loads((root / "grid.json").read_text()).get("wall_s_sessions"))
-        raise KeyboardInterrupt  # the sitting ends
+        raise KeyboardInterrupt  # the invocation is stopped
 
     monkeypatch.setattr(experiments, "_episodes_done", episodes_done)
     protocol = dict(seeds=2, episodes=60, last=5)  # long enough to be running at 2 s
@@ -104,7 +107,7 @@ def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
 
 def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
     # the parent alone is interrupted: it must not wait for the setting to finish
-    from baselines import experiments
+    from baselines.experiments import grid as experiments
 
     root = tmp_path / "grid"
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
@@ -134,7 +137,7 @@ def _wait_for_rows(csv: Path, size: int = 2000, timeout: float = 60.0) -> None:
 
 def _assert_checkpointed_where_it_stopped(run_dir):
     # the stop wrote a checkpoint (none is scheduled this early) that holds every row
-    from baselines.checkpoint import load_checkpoint
+    from baselines.runs.checkpoint import load_checkpoint
 
     state = load_checkpoint(run_dir / "workers" / "w0" / "checkpoint.pt")
     assert state["csv_bytes"] == (run_dir / "workers" / "w0" / "part.csv").stat().st_size
@@ -143,10 +146,10 @@ def _assert_checkpointed_where_it_stopped(run_dir):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"])
 def test_a_stopped_grid_checkpoints_its_setting_and_starts_no_other(tmp_path, start_cli, sig):
-    # Ctrl-C reaches the whole process group; the pool used to hand the next setting to
-    # the worker whose setting had just stopped, and the grid ran on. SIGTERM (how a
-    # background grid is stopped) reaches the parent alone, whose default was to die
-    # and take its settings with it, without their checkpoints.
+    # Ctrl-C reaches the whole process group: a process pool would hand the next setting
+    # to the worker whose setting had just stopped. SIGTERM (how a background grid is
+    # stopped) reaches the parent alone, whose default would be to die and take its
+    # settings with it, without their checkpoints.
     root = tmp_path / "grid"
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
     proc = start_cli("reproduce", "--out", root, "--grid-sizes", "10", "--demos", "0",
@@ -273,7 +276,8 @@ def test_cli_reproduce_refuses_a_bad_option_before_writing(tmp_path, capsys):
 
 def test_grid_with_other_options_is_refused_and_reported(tiny_grid, tmp_path):
     root, settings, _ = tiny_grid
-    described = grid_options(["invert_dug_plane=false"])
+    described = grid_options(preset="paper")
+    assert described == grid_options(["invert_dug_plane=false"])
     with pytest.raises(ValueError, match="grid run"):
         reproduce(root, settings, options=described, backend="local", progress=False, **TINY)
     other = tmp_path / "described"
@@ -281,10 +285,24 @@ def test_grid_with_other_options_is_refused_and_reported(tiny_grid, tmp_path):
               **TINY)
     text = write_report(other, tmp_path / "docs").read_text()
     assert "| `invert_dug_plane` | `false` **(differs)** | `true` |" in text
-    assert f"ffire reproduce --out {other} --set invert_dug_plane=false`" in text
+    assert "Rerun with `ffire reproduce --out DIR --preset paper`" in text
     # the default grid used the implementation's plane, and says so
     text = write_report(root, tmp_path / "docs_default").read_text()
     assert "| `invert_dug_plane` | `true` | `true` |" in text
+    assert "Rerun with `ffire reproduce --out DIR`," in text
+    masked = grid_options(["target_mode=masked"])
+    reproduce(tmp_path / "masked", settings[:1], options=masked, backend="local", jobs=1,
+              progress=False, **TINY)
+    text = write_report(tmp_path / "masked", tmp_path / "docs_masked").read_text()
+    assert "Rerun with `ffire reproduce --out DIR --set target_mode=\"masked\"`," in text
+
+
+def test_the_report_names_the_folder_as_given(tiny_grid, tmp_path, monkeypatch):
+    root, _, _ = tiny_grid
+    monkeypatch.chdir(root.parent)
+    text = write_report(Path(root.name), tmp_path / "docs").read_text()
+    assert f"Generated by `ffire report {root.name}` from" in text
+    assert str(root.parent) not in text and str(tmp_path) not in text
 
 
 def test_grid_runs_demonstration_amounts_in_the_order_given():
@@ -305,42 +323,38 @@ def test_a_setting_can_use_two_worker_processes(tmp_path):
     path = root / RESULTS / f"{r['setting']}.json"
     path.write_text(json.dumps(dict(r, wall_s=5400.0)))
     text = write_report(root, tmp_path / "docs").read_text()
-    assert "summed over the settings: 1.50 h; process time 3.00 h" in text
+    assert ("Training the 1 setting run: 3.00 process-hours; wall time summed over the "
+            "settings 1.50 h") in text
     assert f"more than one process: `{r['setting']}`." in text
-    # 3 process-hours are 1.5 h on 2 cores: under the 2.5 h target, but the grid is not whole
-    assert ("Training the 1 setting run so far takes at least 1.50 h of wall time on 2 cores"
-            in text and "whole grid: not known until the whole grid has run." in text)
-    path.write_text(json.dumps(dict(r, wall_s=9000.0)))  # 2.50 h is on the target, not over
-    assert "at least 2.50 h of wall time on 2 cores" in (
-        text := write_report(root, tmp_path / "docs").read_text()) and ": not known" in text
-    path.write_text(json.dumps(dict(r, wall_s=9036.0)))
-    assert "at least 2.51 h of wall time on 2 cores" in (
-        text := write_report(root, tmp_path / "docs").read_text()) and ": missed." in text
+    assert "target" not in text.split("## Cost")[1]  # the report judges no project target
 
 
-def test_report_judges_the_cost_target_once_the_whole_grid_has_run(tmp_path):
-    from baselines.report import PAPER_MEANS
+def _fake_grid(folder: Path, template: dict, seeds: int, episodes: int, last: int) -> None:
+    """A result file for every cell of the paper's tables, copies of ``template``."""
+    folder.mkdir(exist_ok=True)
+    for n, d, a in [(n, d, a) for (n, d), means in PAPER_MEANS.items() for a in means]:
+        name = f"N{n}_d{d}_{a}"
+        (folder / f"{name}.json").write_text(json.dumps(dict(
+            template, setting=name, grid_size=n, demos=d, algo=a, wall_s=360.0, workers=1,
+            final_mean=[template["final_mean"][0]] * seeds, episodes=episodes, last=last)))
 
+
+def test_the_report_calls_the_grid_whole_only_under_the_papers_protocol(tmp_path):
     (r,) = reproduce(tmp_path / "run", grid([10], [0], ["q"]), jobs=1, backend="local",
                      progress=False, **TINY)
-    folder = tmp_path / "whole"
-    folder.mkdir()
-    cells = [(n, d, a) for (n, d), means in PAPER_MEANS.items() for a in means]
-    for n, d, a in cells:  # 24 settings of 6 process-minutes each
-        name = f"N{n}_d{d}_{a}"
-        (folder / f"{name}.json").write_text(json.dumps(
-            dict(r, setting=name, grid_size=n, demos=d, algo=a, wall_s=360.0, workers=1)))
-    text = write_report(folder, tmp_path / "docs").read_text()
-    assert ("Training the whole grid takes at least 1.20 h of wall time on 2 cores" in text
-            and ": met." in text)
-    (folder / f"N{n}_d{d}_{a}.json").write_text(json.dumps(  # the last one takes 3.6 h
-        dict(r, setting=name, grid_size=n, demos=d, algo=a, wall_s=360.0 * 37, workers=1)))
-    assert ("Training the whole grid takes at least 3.00 h" in
-            (text := write_report(folder, tmp_path / "docs").read_text()) and ": missed." in text)
+    whole, short = tmp_path / "whole", tmp_path / "short"
+    _fake_grid(whole, r, seeds=10, episodes=10000, last=2500)  # 24 x 6 process-minutes
+    _fake_grid(short, r, seeds=2, episodes=10000, last=2500)
+    text = write_report(whole, tmp_path / "docs").read_text()
+    assert "from the whole grid of the paper's protocol (24 learner settings" in text
+    assert "Training the whole grid (24 settings): 2.40 process-hours" in text
+    text = write_report(short, tmp_path / "docs2").read_text()
+    assert "whole" not in text and "Training the 24 settings run: 2.40 process-hours" in text
+    assert "from 24 of the 24 settings of the paper's tables" in text
 
 
 def test_curve_summary_finds_the_peak_and_the_fall():
-    from baselines.report import curve_summary
+    from baselines.experiments.report import curve_summary
 
     r = dict(kind="learner", curve_block=10, final_mean=[100.0, -50.0],
              curve=[[0.0, 300.0, 100.0], [0.0, 100.0, -50.0]])
@@ -361,3 +375,20 @@ def test_a_result_copied_in_from_another_variant_is_refused(tiny_grid, tmp_path)
         reproduce(other, settings, options=described, backend="local", progress=False, **TINY)
     with pytest.raises(ValueError, match=r"\(episodes, seeds, last\)"):
         reproduce(other, settings, backend="local", progress=False, seeds=2, episodes=12, last=4)
+
+
+def test_results_written_before_a_config_field_existed_still_count_as_finished(tiny_grid,
+                                                                               tmp_path):
+    import shutil
+
+    root, settings, results = tiny_grid
+    old = tmp_path / "old"
+    shutil.copytree(root, old)
+    for path in (old / RESULTS).glob("*.json"):
+        r = json.loads(path.read_text())
+        del r["fire_config"]["ignition_temperature"]
+        path.write_text(json.dumps(r))
+    before = {p.name: p.read_bytes() for p in (old / RESULTS).glob("*.json")}
+    again = reproduce(old, settings, backend="local", jobs=1, progress=False, **TINY)
+    assert [r["final_mean"] for r in again] == [r["final_mean"] for r in results]
+    assert {p.name: p.read_bytes() for p in (old / RESULTS).glob("*.json")} == before

@@ -1,4 +1,4 @@
-"""The clockwise scripted agent (SPEC §2): quadrant table, danger rule, RNG contract."""
+"""The clockwise scripted agent (docs/baselines.md): quadrant table, danger rule, RNG contract."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from baselines.scripted import (MAX_DRAWS, ClockwiseAgent, ClockwisePolicy, E, N, S, W,
+from baselines.agents.scripted import (MAX_DRAWS, ClockwiseAgent, ClockwisePolicy, E, N, S, W,
                                 allowed_actions, quadrant)
 from ffire_marl.config import FireConfig
 from ffire_marl.core import ACTION_DELTAS, BURNING, FireCore
@@ -17,7 +17,7 @@ M = CFG.fire_origin[0]  # 5
 
 
 def table(x: int, y: int, m: int):
-    """SPEC §2's table, literally."""
+    """The table of docs/baselines.md, literally."""
     rows = []
     if x >= m and y > m:
         rows.append((S, W))
@@ -31,7 +31,7 @@ def table(x: int, y: int, m: int):
 
 
 def reference_action(obs: np.ndarray, u: float, m: int) -> int:
-    """SPEC §2 literally, given the decision's double ``u`` (its top 12 bits = the draws)."""
+    """The rule of docs/baselines.md literally, given the decision's double ``u`` (its top 12 bits = the draws)."""
     n = obs.shape[-1]
     ys, xs = np.nonzero(obs[0])
     if len(xs) == 0:
@@ -135,7 +135,7 @@ def test_danger_rule_from_a_stepped_state():
     core = FireCore(CFG, num_envs=1, seed=0)
     core.reset(starts=np.array([[[M - 1, M - 2]]]))
     # S, N, S, ... (19 moves): after 19 steps the bulldozer is back at (m-1, m-1), and
-    # (m, m-1), heated by the origin alone, ignites on the 19th step (SPEC §1)
+    # (m, m-1), heated by the origin alone, ignites on the 19th step (docs/environment.md)
     for i in range(19):
         core.step(np.array([[S if i % 2 == 0 else N]]))
     assert tuple(core.pos[0, 0]) == (M - 1, M - 1) and core.alive[0, 0]
@@ -226,7 +226,7 @@ def test_batched_b1_equals_single(n):
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**31), st.integers(1, 6), st.integers(1, 3), st.sampled_from([5, 10, 14]))
 def test_batched_matches_reference_rowwise(seed, B, K, n):
-    """Every (env, bulldozer) of a batched call follows SPEC §2 from its own position,
+    """Every (env, bulldozer) of a batched call follows the rule from its own position,
     with the double it drew (draws in C order over (B, k))."""
     rng = np.random.default_rng(seed)
     m = n // 2

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.demos import generate_demos, save_demos
-from baselines.learner import LearnerConfig
-from baselines.runs import CHECKPOINT, PART, worker_dir
-from baselines.train import Trainer, _DEMOS, derive_seed
+from baselines.agents.demos import generate_demos, save_demos
+from baselines.learning.config import LearnerConfig
+from baselines.runs.folder import CHECKPOINT, PART, worker_dir
+from baselines.learning.trainer import Stream, Trainer, stream_seed
+from reference import replay_contents, whole_stack
 from ffire_marl.config import FireConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,8 +70,8 @@ def test_target_equals_online_right_after_refresh():
 def test_demo_prefill_is_exactly_the_runs_demos():
     tr = Trainer(FIRE, LearnerConfig.for_algo("sarsa"), [0, 7], episodes=10, demos=3)
     for r, seed in enumerate([0, 7]):
-        d = generate_demos(FIRE, 3, seed=derive_seed(seed, _DEMOS))
-        c = tr.replay.contents(r)
+        d = generate_demos(FIRE, 3, seed=stream_seed(seed, Stream.DEMOS))
+        c = replay_contents(tr.replay, r)
         assert len(c["actions"]) == len(d.actions) == tr.demo_transitions[r]
         np.testing.assert_array_equal(c["obs"], d.obs.reshape(len(d.actions), -1))
         np.testing.assert_array_equal(c["next_obs"], d.next_obs.reshape(len(d.actions), -1))
@@ -83,7 +84,7 @@ def test_sarsa_stores_the_next_action_actually_taken():
     tr = Trainer(FIRE, LearnerConfig.for_algo("dueling-sarsa"), [1], episodes=1000)
     for _ in range(300):
         tr.step()
-    c = tr.replay.contents(0)
+    c = replay_contents(tr.replay, 0)
     n = len(c["actions"])
     nonterm = np.flatnonzero(~c["dones"][:-1])
     assert len(nonterm) > 100
@@ -107,7 +108,7 @@ def test_runs_stop_after_their_episodes():
 def test_training_only_the_runs_still_playing_changes_no_result(monkeypatch):
     """Runs end at different times; computing only their segments of the stack gives
     the same episodes and weights, bit for bit, as computing every run each step."""
-    import baselines.learner as learner_mod
+    import baselines.learning.learner as learner_mod
 
     def train():
         tr = Trainer(FireConfig(invert_dug_plane=True), LearnerConfig.for_algo("dueling-q"),
@@ -119,7 +120,7 @@ def test_training_only_the_runs_still_playing_changes_no_result(monkeypatch):
 
     rows, online, steps = train()
     assert len(set(steps)) > 1  # the runs did finish at different steps
-    monkeypatch.setattr(learner_mod, "run_segments", learner_mod.whole_stack)
+    monkeypatch.setattr(learner_mod, "run_segments", whole_stack)
     full_rows, full_online, _ = train()
     assert rows == full_rows and torch.equal(online, full_online)
 
@@ -196,7 +197,7 @@ def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and "--resume" in err.decode()
-    from baselines.checkpoint import load_checkpoint
+    from baselines.runs.checkpoint import load_checkpoint
 
     for w in range(workers):
         state = load_checkpoint(worker_dir(stopped, w) / CHECKPOINT)
@@ -212,8 +213,8 @@ def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(
 def test_resuming_a_finished_run_reports_its_recorded_totals(tmp_path, workers):
     # `ffire reproduce` killed between a setting's last episode and its result file
     # resumes it as already complete: its wall time must be the recorded one, not ~0
-    from baselines.checkpoint import load_checkpoint
-    from baselines.workers import train_run
+    from baselines.runs.checkpoint import load_checkpoint
+    from baselines.runs.workers import train_run
 
     out = tmp_path / "run"
     assert _in_process(["train", *TINY, "--episodes", "8", "--workers", str(workers),
@@ -229,7 +230,7 @@ def test_resuming_a_finished_run_reports_its_recorded_totals(tmp_path, workers):
 
 
 def test_a_resumed_runs_rate_counts_all_its_invocations():
-    from baselines.train import describe_summary
+    from baselines.cli.train import describe_summary
 
     # 9000 updates over 100 s, of which this invocation ran the last 10 s
     summary = dict(episodes=20, env_steps=900, updates=9000, wall_s=10.0, elapsed_s=100.0,
@@ -320,3 +321,17 @@ def test_evaluate_prints_per_run_and_over_runs(tmp_path, capsys):
     assert _in_process(["evaluate", str(out), "--episodes", "4", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "seed 0:" in text and "seed 1:" in text and "over 2 runs" in text
+
+
+def test_a_run_whose_config_predates_a_field_resumes(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _in_process(["train", *TINY, "--episodes", "4", "--workers", "1",
+                        "--checkpoint-every", "2", "--out", str(out)]) == 0
+    full = (out / "episodes.csv").read_bytes()
+    cfg = json.loads((out / "config.json").read_text())
+    del cfg["fire_config"]["ignition_temperature"]
+    (out / "config.json").write_text(json.dumps(cfg))
+    capsys.readouterr()
+    assert _in_process(["train", "--resume", str(out), "--no-progress"]) == 0
+    assert "already complete" in capsys.readouterr().out
+    assert (out / "episodes.csv").read_bytes() == full

@@ -1,4 +1,4 @@
-"""A training run on disk: its folder layout and its ``config.json`` (SPEC §3).
+"""A training run on disk: its folder layout and its ``config.json``.
 
 An ``ffire train --out DIR`` folder holds:
 
@@ -15,7 +15,8 @@ An ``ffire train --out DIR`` folder holds:
   with the step index in front (the parent merges the parts in step order).
 
 Worker i trains the i-th contiguous block of the run's seeds (:func:`worker_seeds`);
-:mod:`baselines.workers` writes the folder, :mod:`baselines.evaluate` reads it.
+:mod:`baselines.runs.workers` writes the folder, :mod:`baselines.experiments.evaluate`
+reads it.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.learner import LearnerConfig
+from baselines.learning.config import LearnerConfig
 from ffire_marl.config import FireConfig
 
 CHECKPOINT = "checkpoint.pt"
@@ -65,10 +66,19 @@ def run_config(fire: FireConfig, learner: LearnerConfig, seeds: list[int], episo
 
 
 def identity(cfg: dict) -> dict:
-    """The part of a run config that determines the results."""
+    """The part of a run config that determines the results. The rule and learner
+    configs are read back through their dataclasses, so a field that a config written
+    before the field existed lacks counts as its default."""
     out = {k: v for k, v in cfg.items() if k not in NON_IDENTITY_KEYS}
     if isinstance(out.get("demos"), dict):
         out["demos"] = {k: v for k, v in out["demos"].items() if k != "file"}
+    try:
+        if "fire_config" in out:
+            out["fire_config"] = FireConfig.from_dict(out["fire_config"]).to_dict()
+        if "learner" in out:
+            out["learner"] = LearnerConfig.from_dict(out["learner"]).to_dict()
+    except (TypeError, ValueError) as e:
+        raise TrainError(f"a run config that cannot be read: {e}") from None
     return out
 
 

@@ -1,4 +1,4 @@
-"""Per-run experience replay for R stacked runs, with demonstration prefill (SPEC §3).
+"""Per-run experience replay for R stacked runs, with demonstration prefill.
 
 Each run has its own buffer of transitions ``(s, a, r, s', a', done)``; ``a'`` is the
 action actually taken in ``s'`` (SARSA's target needs it; Q-learning ignores it).
@@ -33,9 +33,9 @@ import numba
 import numpy as np
 import torch
 
-from ffire_marl.rng import randbelow, uniform
-
-REPLAY_MODES = ("implementation", "bounded")
+from baselines.learning.config import REPLAY_MODES
+from ffire_marl.core import N_ACTIONS
+from ffire_marl.rng import randbelow, stream_state, uniform
 
 
 # --------------------------------------------------------------------------------------
@@ -53,20 +53,14 @@ def _eps_greedy_kernel(state, eps, greedy, mask, n_actions, out):
             out[r] = randbelow(state, r, n_actions)
 
 
-def seed_state(seed_words) -> np.uint64:
-    """A well-mixed 64-bit stream state from an int or a sequence of ints."""
-    ss = np.random.SeedSequence(seed_words)
-    return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
-
-
 class RunStreams:
     """One splitmix64 stream per run; ``state`` (R,) uint64 is the whole RNG state."""
 
     def __init__(self, seeds):
-        self.state = np.array([seed_state(s) for s in seeds], dtype=np.uint64)
+        self.state = np.array([stream_state(s) for s in seeds], dtype=np.uint64)
 
     def eps_greedy(self, greedy: np.ndarray, eps: np.ndarray, mask: np.ndarray,
-                   out: np.ndarray, n_actions: int = 4) -> np.ndarray:
+                   out: np.ndarray, n_actions: int = N_ACTIONS) -> np.ndarray:
         """ε-greedy over runs: ``out[r]`` for runs in ``mask`` (others untouched)."""
         _eps_greedy_kernel(self.state, np.ascontiguousarray(eps, np.float64),
                            np.ascontiguousarray(greedy, np.int64), mask, n_actions, out)
@@ -78,7 +72,7 @@ class RunStreams:
 # --------------------------------------------------------------------------------------
 @numba.njit(cache=True)
 def _sample_kernel(state, sizes, starts, mods, mask, m, s_bits, s2_bits, act, rew, act2, done,
-                   out_x, out_a, out_r, out_a2, out_d, out_nd, out_idx):
+                   out_x, out_a, out_r, out_a2, out_nd, out_idx):
     """For every run in ``mask``: m distinct uniform indices (Floyd), gathered/unpacked.
 
     Logical transition i of run r (0 = oldest) is stored at slot (starts[r] + i) % mods[r].
@@ -110,8 +104,7 @@ def _sample_kernel(state, sizes, starts, mods, mask, m, s_bits, s2_bits, act, re
             out_a[r, q] = act[r, slot]
             out_r[r, q] = rew[r, slot]
             out_a2[r, q] = act2[r, slot]
-            out_d[r, q] = 1.0 if done[r, slot] else 0.0
-            out_nd[r, q] = 1.0 - out_d[r, q]
+            out_nd[r, q] = 0.0 if done[r, slot] else 1.0
             for j in range(nb):
                 scratch[q, j] = s_bits[r, slot, j]
                 scratch[m + q, j] = s2_bits[r, slot, j]
@@ -249,19 +242,9 @@ class StackedReplay:
             raise ValueError("a run in the mask holds fewer transitions than the batch size")
         _sample_kernel(streams.state, sizes, self._starts(), self._mods(), mask, batch.size,
                        self.s, self.s2, self.a, self.r, self.a2, self.done,
-                       batch.x_np, batch.a_np, batch.r_np, batch.a2_np, batch.d_np, batch.nd_np,
-                       batch.idx)
+                       batch.x_np, batch.a_np, batch.r_np, batch.a2_np, batch.nd_np, batch.idx)
 
-    # -- inspection and state --------------------------------------------------------------
-    def contents(self, run: int) -> dict[str, np.ndarray]:
-        """Run ``run``'s transitions, oldest first, unpacked (for tests and inspection)."""
-        n = int(self.sizes()[run])
-        slots = (self._starts()[run] + np.arange(n)) % self._mods()[run]
-        unpack = lambda b: np.unpackbits(b, axis=-1)[:, :self.obs_dim]  # noqa: E731
-        return dict(obs=unpack(self.s[run, slots]), actions=self.a[run, slots].copy(),
-                    rewards=self.r[run, slots].copy(), next_obs=unpack(self.s2[run, slots]),
-                    next_actions=self.a2[run, slots].copy(), dones=self.done[run, slots].copy())
-
+    # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
         used = int(min(self.slots, max(int(self.sizes().max(initial=0)), 1)))
         d = dict(capacity=self.capacity, mode=self.mode, obs_dim=self.obs_dim,
@@ -309,8 +292,7 @@ class Batch:
         self.a_np = np.zeros((n_runs, size), np.int64)
         self.r_np = np.zeros((n_runs, size), np.float32)
         self.a2_np = np.zeros((n_runs, size), np.int64)
-        self.d_np = np.zeros((n_runs, size), np.float32)   # 1.0 on terminal transitions
-        self.nd_np = np.zeros((n_runs, size), np.float32)  # 1 - d
+        self.nd_np = np.zeros((n_runs, size), np.float32)  # 0.0 on terminal transitions, else 1.0
         self.idx = np.zeros((n_runs, size), np.int64)
         self.x = torch.from_numpy(self.x_np)
         self.s = self.x[:, :size]
@@ -318,7 +300,6 @@ class Batch:
         self.a = torch.from_numpy(self.a_np)
         self.r = torch.from_numpy(self.r_np)
         self.a2 = torch.from_numpy(self.a2_np)
-        self.d = torch.from_numpy(self.d_np)
         self.nd = torch.from_numpy(self.nd_np)
 
     def rows(self, lo: int, hi: int) -> "Batch | BatchRows":

@@ -3,7 +3,7 @@
 A checkpoint is one ``torch.save`` file of a nested dict (its ``format`` and
 ``format_version`` say what it is); numpy arrays travel as tensors with their dtype,
 so loading needs no pickle (``weights_only=True``). A missing, truncated, corrupt or
-foreign file raises :class:`CheckpointError`, a :class:`~baselines.runs.TrainError`
+foreign file raises :class:`CheckpointError`, a :class:`~baselines.runs.folder.TrainError`
 that names the file. :func:`write_json_atomic` replaces a JSON file atomically too
 (temporary file + ``os.replace``, without the fsync): ``config.json``, the experiments'
 results.
@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from baselines.runs import TrainError
+from baselines.formats import check_header
+from baselines.runs.folder import TrainError
 
 CHECKPOINT_FORMAT = "ffire-train-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -81,11 +82,8 @@ def load_checkpoint(path: Path) -> dict:
     except Exception as e:  # torch/zip/pickle internals: report the file, not the trace
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or truncated and cannot be "
                               f"read ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
-    if not isinstance(raw, dict) or raw.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{str(path)!r} is not an ffire training checkpoint")
-    if raw.get("format_version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{str(path)!r}: checkpoint format version "
-                              f"{raw.get('format_version')!r}, this code reads {CHECKPOINT_VERSION}")
+    check_header(raw, path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "training checkpoint",
+                 CheckpointError)
     try:
         return _unpack(raw)
     except Exception as e:

@@ -12,8 +12,8 @@ import argparse
 import numpy as np
 from PIL import Image
 
-from baselines.rollout import positive_int
-from baselines.scripted import ClockwiseAgent
+from baselines.agents.scripted import ClockwiseAgent
+from baselines.cli.options import positive_int
 from ffire_marl import forest_fire_v0
 from ffire_marl.render import ansi, save_gif
 

@@ -1,12 +1,13 @@
 """The processes of an ``ffire train`` run: split the seeds, train, merge the rows.
 
-The runs are split into ``--workers`` contiguous blocks of seeds (default
-min(CPUs, 2): on this 2-core machine two processes with one torch thread each beat one
-process with two threads), each trained by its own process as one stack
-(:class:`baselines.train.Trainer`); the parent merges their episode rows. Float
+The runs are split into ``workers`` contiguous blocks of seeds, each trained by its own
+process as one stack (:class:`baselines.learning.trainer.Trainer`); the parent merges
+their episode rows. (Processes with one torch thread each beat one process with more
+threads: the matrices are small.) Float
 rounding of a batched matrix product can depend on how many runs are stacked, so the
 number of workers is part of a run's identity (same seeds *and* same workers ->
-byte-identical results). The folder they write is described in :mod:`baselines.runs`.
+byte-identical results). The folder they write is described in
+:mod:`baselines.runs.folder`.
 
 ``--resume`` continues a killed run from the checkpoints: every checkpoint is read and
 checked first, then each part CSV is cut back to its checkpoint's length, episodes.csv
@@ -14,30 +15,31 @@ is rebuilt from the parts, and training goes on; the results are identical to an
 uninterrupted run.
 
 SIGINT (Ctrl-C) and SIGTERM stop a run without losing its work: each training process
-finishes its step, writes a checkpoint and raises ``KeyboardInterrupt``. A kill that
-gives no chance (SIGKILL, power) loses the steps since the last scheduled checkpoint.
+finishes its step, writes a checkpoint and raises ``KeyboardInterrupt``
+(:mod:`baselines.runs.signals`). A kill that gives no chance (SIGKILL, power) loses the
+steps since the last scheduled checkpoint.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import signal
 import sys
-import threading
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from baselines.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
-                                  load_checkpoint, save_checkpoint)
-from baselines.learner import LearnerConfig, flush_denormals
-from baselines.runs import (CHECKPOINT, EPISODES, PART, TrainError, config_diff, identity,
-                            sha256_file, worker_dir, worker_seeds)
-from baselines.train import Trainer
+from baselines.agents.demos import load_demos
+from baselines.learning.adam import flush_denormals
+from baselines.learning.config import LearnerConfig
+from baselines.learning.trainer import Trainer, TrainerError
+from baselines.runs.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
+                                       load_checkpoint, save_checkpoint)
+from baselines.runs.folder import (CHECKPOINT, EPISODES, PART, TrainError, config_diff, identity,
+                                   sha256_file, worker_dir, worker_seeds)
+from baselines.runs.signals import set_parent_death_signal, sigterm_interrupts, stop_requests
 from ffire_marl.config import FireConfig
 
 CSV_HEADER = "seed,episode,return,length,died,contained\n"
@@ -61,8 +63,6 @@ def format_row(seed: int, episode: int, ret: float, length: int, died: bool, con
 def _load_demos_arg(cfg: dict, fire: FireConfig):
     d = cfg["demos"]
     if d["source"] == "file":
-        from baselines.demos import load_demos
-
         path = d["file"]
         try:
             tr = load_demos(path, fire)
@@ -88,60 +88,6 @@ def _worker_checkpoint_ok(path: Path, cfg: dict, seeds: list[int]) -> dict:
     return state
 
 
-def set_parent_death_signal() -> None:
-    """Linux: have the kernel kill this worker when its parent dies (even by SIGKILL)."""
-    try:
-        import ctypes
-        import signal
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except Exception:  # pragma: no cover - not Linux
-        pass
-
-
-@contextmanager
-def stop_requests():
-    """Within: SIGINT and SIGTERM are recorded in the yielded list instead of acting.
-
-    The training loop looks at the list between steps: a signal that interrupted a step
-    would leave no consistent state to checkpoint. A signal the process was told to
-    ignore (a shell's background job ignores SIGINT) stays ignored; off the main thread,
-    where Python cannot take signals, nothing changes.
-    """
-    requested: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield requested
-        return
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(sig) is not signal.SIG_IGN:
-            previous[sig] = signal.signal(sig, lambda signum, frame: requested.append(signum))
-    try:
-        yield requested
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
-@contextmanager
-def sigterm_interrupts():
-    """Within: SIGTERM raises ``KeyboardInterrupt`` as Ctrl-C does.
-
-    For a process that only supervises trainers: its cleanup then asks them to
-    checkpoint and waits for them, where SIGTERM's default would kill it at once and its
-    trainers with it (they die with their parent). Off the main thread: no change.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, emit) -> None:
     """Train the runs ``seeds`` in folder ``wdir``; report rows and progress via ``emit``.
 
@@ -157,10 +103,16 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
     state = None
     if resume and ckpt_path.exists():
         state = _worker_checkpoint_ok(ckpt_path, cfg, seeds)
-    trainer = Trainer(fire, lcfg, seeds, cfg["episodes"],
-                      demos=None if state is not None else _load_demos_arg(cfg, fire))
+    try:
+        trainer = Trainer(fire, lcfg, seeds, cfg["episodes"],
+                          demos=None if state is not None else _load_demos_arg(cfg, fire))
+        if state is not None:
+            trainer.load_state_dict(state["trainer"])
+    except TrainerError as e:
+        if state is not None:
+            raise CheckpointError(f"{str(ckpt_path)!r}: {e}") from None
+        raise TrainError(str(e)) from None
     if state is not None:
-        trainer.load_state_dict(state["trainer"])
         os.truncate(part_path, state["csv_bytes"])
         next_ckpt = int(state["next_checkpoint"])
         elapsed0 = float(state["elapsed"])
@@ -319,60 +271,23 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
     out = Path(out)
     blocks = worker_seeds(cfg)
     W = len(blocks)
-    # resume: validate every checkpoint first, then cut the part files back and rebuild
-    # episodes.csv from them (rows up to the earliest checkpoint; the rest are pending)
-    merged_rows: list[str] = []
-    pend: list[list[tuple[int, str]]] = [[] for _ in range(W)]
-    horizons = [-1] * W
-    finished = [False] * W
-    # a worker that had finished does not run again: its totals come from its checkpoint
-    finished_stats: list[dict | None] = [None] * W
-    if resume:
-        lcfg = LearnerConfig.from_dict(cfg["learner"])
-        states = []
-        for w, seeds in enumerate(blocks):
-            p = worker_dir(out, w) / CHECKPOINT
-            states.append(_worker_checkpoint_ok(p, cfg, seeds) if p.exists() else None)
-        for w, st in enumerate(states):
-            if st is None:
-                continue
-            part = worker_dir(out, w) / PART
-            size = part.stat().st_size if part.exists() else -1
-            if size < st["csv_bytes"]:
-                raise CheckpointError(f"{str(part)!r} is shorter than its checkpoint records "
-                                      f"({size} < {st['csv_bytes']} bytes): cannot resume")
-        for w, st in enumerate(states):
-            if st is None:
-                continue
-            part = worker_dir(out, w) / PART
-            os.truncate(part, st["csv_bytes"])
-            with open(part) as f:
-                next(f)
-                for line in f:
-                    it, rest = line.split(",", 1)
-                    pend[w].append((int(it), rest))
-            done = bool(np.all(np.asarray(st["trainer"]["episodes_done"]) >= cfg["episodes"]))
-            finished[w] = done
-            if done:
-                tr = st["trainer"]
-                finished_stats[w] = progress_stats(tr["episodes_done"], tr["env_steps"],
-                                                   tr["updates"], lcfg, 0.0, st["elapsed"], True)
-            horizons[w] = math.inf if done else int(st["trainer"]["iteration"]) - 1
-        del states
+    parts = _resume_parts(out, cfg, blocks) if resume else _Parts.empty(W)
     merger = _Merger(out / EPISODES, W, len(cfg["seeds"]) * cfg["episodes"], progress,
                      f"train {cfg['algo']} x{len(cfg['seeds'])}")
-    merger.pending, merger.horizon, merger.stats = pend, horizons, finished_stats
-    h = min(horizons)
+    merger.pending, merger.horizon, merger.stats = parts.pending, parts.horizons, parts.stats
+    # rows up to the earliest checkpoint go to episodes.csv now; the rest stay pending
+    h = min(parts.horizons)
+    merged_rows = []
     for w in range(W):
-        keep = [(it, w, i, line) for i, (it, line) in enumerate(pend[w]) if it <= h]
-        merger.pending[w] = pend[w][len(keep):]
-        merged_rows += [x for x in keep]
+        keep = [(it, w, i, line) for i, (it, line) in enumerate(parts.pending[w]) if it <= h]
+        merger.pending[w] = parts.pending[w][len(keep):]
+        merged_rows += keep
     merged_rows.sort()
     merger.open([line for *_, line in merged_rows])
     del merged_rows
     t0 = time.perf_counter()
+    todo = [w for w in range(W) if not parts.finished[w]]
     try:
-        todo = [w for w in range(W) if not finished[w]]
         if W == 1:
             if todo:
                 _worker_loop(worker_dir(out, 0), cfg, 0, blocks[0], resume, merger.handle)
@@ -387,6 +302,54 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
                 env_steps=sum(s["env_steps"] for s in stats),
                 updates=sum(s["updates"] for s in stats), wall_s=wall,
                 elapsed_s=max([s["elapsed_s"] for s in stats], default=wall), workers=W)
+
+
+class _Parts:
+    """What the workers' folders hold when a run resumes: each worker's rows since the
+    start (step index, line), the step of its checkpoint (inf once finished), whether
+    it finished, and a finished worker's totals (it does not run again)."""
+
+    def __init__(self, pending, horizons, finished, stats):
+        self.pending, self.horizons, self.finished, self.stats = pending, horizons, finished, stats
+
+    @classmethod
+    def empty(cls, W: int) -> "_Parts":
+        return cls([[] for _ in range(W)], [-1] * W, [False] * W, [None] * W)
+
+
+def _resume_parts(out: Path, cfg: dict, blocks: list[list[int]]) -> _Parts:
+    """Validate every checkpoint first, then cut each part file back to its checkpoint
+    and read its rows."""
+    parts = _Parts.empty(len(blocks))
+    lcfg = LearnerConfig.from_dict(cfg["learner"])
+    states = []
+    for w, seeds in enumerate(blocks):
+        p = worker_dir(out, w) / CHECKPOINT
+        states.append(_worker_checkpoint_ok(p, cfg, seeds) if p.exists() else None)
+    for w, st in enumerate(states):
+        part = worker_dir(out, w) / PART
+        size = part.stat().st_size if part.exists() else -1
+        if st is not None and size < st["csv_bytes"]:
+            raise CheckpointError(f"{str(part)!r} is shorter than its checkpoint records "
+                                  f"({size} < {st['csv_bytes']} bytes): cannot resume")
+    for w, st in enumerate(states):
+        if st is None:
+            continue
+        part = worker_dir(out, w) / PART
+        os.truncate(part, st["csv_bytes"])
+        with open(part) as f:
+            next(f)
+            for line in f:
+                it, rest = line.split(",", 1)
+                parts.pending[w].append((int(it), rest))
+        tr = st["trainer"]
+        done = bool(np.all(np.asarray(tr["episodes_done"]) >= cfg["episodes"]))
+        parts.finished[w] = done
+        if done:
+            parts.stats[w] = progress_stats(tr["episodes_done"], tr["env_steps"], tr["updates"],
+                                            lcfg, 0.0, st["elapsed"], True)
+        parts.horizons[w] = math.inf if done else int(tr["iteration"]) - 1
+    return parts
 
 
 def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merger) -> None:

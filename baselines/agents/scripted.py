@@ -1,4 +1,4 @@
-"""The clockwise scripted agent (SPEC §2; the paper's Fig. 3 and Algorithm 1).
+"""The clockwise scripted agent (the paper's Fig. 3 and Algorithm 1; ``docs/baselines.md``).
 
 With (x, y) the bulldozer (x = column, y = row, y grows downward) and (m, m) the fire
 origin (``config.fire_origin``), the two allowed actions are
@@ -31,17 +31,18 @@ Randomness: every decision consumes exactly one double from a
 ``numpy.random.Generator`` (seeded with ``seed``), whose top 12 bits are the 12 coin
 flips (bit i = draw i + 1; 0 = the first action of the row, 1 = the second). A decision
 is made — and a double consumed — for every bulldozer slot on every call, alive or not.
-:class:`ClockwisePolicy` draws an array of shape (B, k) per call in C order, so with
-B = 1, k = 1 it consumes the stream exactly as :class:`ClockwiseAgent` does, one
-``act`` per step. For k > 1 each bulldozer follows the rule from its own position (the
-others are ignored; the rule only looks at planes 0 and 1), and the draws of one call
-go env by env, bulldozer by bulldozer.
+:class:`ClockwisePolicy` is the rule, batched: it draws an array of shape (B, k) per
+call in C order, env by env, bulldozer by bulldozer. For k > 1 each bulldozer follows
+the rule from its own position (the others are ignored; the rule only looks at planes
+0 and 1). :class:`ClockwiseAgent` is the same policy for one bulldozer's observation.
+:func:`run_baseline` is the baseline: the policy run over whole episodes.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from baselines.agents.rollout import EpisodeLog, run_episodes
 from ffire_marl.config import FireConfig
 from ffire_marl.core import ACTION_DELTAS, PLANE_BURNING, PLANE_SELF
 
@@ -129,34 +130,26 @@ class ClockwisePolicy:
 
 
 class ClockwiseAgent:
-    """Single clockwise agent: ``act(obs (C, N, N)) -> int`` for one bulldozer.
+    """The clockwise policy for one bulldozer: ``act(obs (C, N, N)) -> int``.
 
-    Consumes its random stream exactly as :class:`ClockwisePolicy` with B = 1, k = 1.
+    Each ``act`` is one :class:`ClockwisePolicy` call with B = 1, k = 1 (one double of
+    the stream).
     """
 
     def __init__(self, config: FireConfig, seed: int | None = 0):
-        self.config = config
-        self.grid_size = config.grid_size
-        self.origin = config.fire_origin
-        self.rng = np.random.default_rng(seed)
+        self.policy = ClockwisePolicy(config, seed)
 
     def act(self, obs: np.ndarray) -> int:
         obs = np.asarray(obs)
-        n = self.grid_size
+        n = self.policy.grid_size
         if obs.ndim != 3 or obs.shape[1:] != (n, n):
             raise ValueError(f"obs: expected shape (C, {n}, {n}), got {obs.shape}")
-        u = self.rng.random()
-        ys, xs = np.nonzero(obs[PLANE_SELF])
-        if len(xs) == 0:
-            return 0
-        x, y = int(xs[0]), int(ys[0])
-        a0, a1 = (int(a) for a in allowed_actions(x, y, self.origin[0]))
-        v = int(u * (1 << MAX_DRAWS))
-        action = a0
-        for i in range(MAX_DRAWS):
-            action = a1 if (v >> (MAX_DRAWS - 1 - i)) & 1 else a0
-            dx, dy = ACTION_DELTAS[action]
-            tx, ty = x + int(dx), y + int(dy)
-            if not (0 <= tx < n and 0 <= ty < n and obs[PLANE_BURNING, ty, tx]):
-                break
-        return action
+        return int(self.policy(obs[None, None])[0, 0])
+
+
+def run_baseline(config: FireConfig, episodes: int, *, seed: int = 0, num_envs: int = 256,
+                 progress: bool = False) -> EpisodeLog:
+    """``episodes`` whole episodes of the clockwise policy under ``config``: env b of
+    the batch is seeded ``seed + b`` and the policy ``seed``."""
+    return run_episodes(ClockwisePolicy(config, seed), config, episodes, num_envs=num_envs,
+                        seed=seed, progress=progress, desc="baseline")

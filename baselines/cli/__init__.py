@@ -1,8 +1,8 @@
 """The ``ffire`` command: thin subcommands over library functions.
 
-Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and
-``main(args) -> int``; modules are imported only when their command runs, so
-``ffire --help`` stays fast.
+Each subcommand lives in its own module of this package, which provides
+``add_arguments(parser)`` and ``main(args) -> int``; a module is imported only when its
+command runs (or ``ffire --help`` lists them all).
 """
 
 from __future__ import annotations
@@ -13,13 +13,14 @@ import sys
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "show": ("baselines.show", "run one short scripted episode, print it and save it as a GIF"),
-    "baseline": ("baselines.baseline", "evaluate the clockwise scripted agent"),
-    "demos": ("baselines.demos", "generate demonstration episodes to a .npz file"),
-    "train": ("baselines.train", "train one of the four value-based learners over several seeds"),
-    "evaluate": ("baselines.evaluate", "evaluate the greedy policy of a training checkpoint"),
-    "reproduce": ("baselines.experiments", "run the paper's experiment grid (resumable)"),
-    "report": ("baselines.report", "tables and figures of a reproduce folder, beside the paper's"),
+    "show": ("baselines.cli.show", "run one short scripted episode, print it and save it as a GIF"),
+    "baseline": ("baselines.cli.baseline", "evaluate the clockwise scripted agent"),
+    "demos": ("baselines.cli.demos", "generate demonstration episodes to a .npz file"),
+    "train": ("baselines.cli.train", "train one of the four value-based learners over several seeds"),
+    "evaluate": ("baselines.cli.evaluate", "evaluate the greedy policy of a training checkpoint"),
+    "reproduce": ("baselines.cli.reproduce", "run the paper's experiment grid (resumable)"),
+    "report": ("baselines.cli.report", "tables and figures of a reproduce folder, beside the paper's"),
+    "plot": ("baselines.cli.plot", "the learning curve of an `ffire train` folder as a PNG"),
 }
 
 
@@ -46,7 +47,3 @@ def main(argv: list[str] | None = None) -> int:
         return int(module.main(args) or 0)
     args = build_parser().parse_args(argv)
     return int(importlib.import_module(args._module).main(args) or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

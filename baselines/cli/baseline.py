@@ -1,4 +1,4 @@
-"""``ffire baseline``: evaluate the clockwise scripted agent (SPEC §2).
+"""``ffire baseline``: the clockwise scripted agent's statistics.
 
 The scripted policy runs until each episode ends (it does not stop at containment),
 batched over ``--num-envs`` environments; env b is seeded ``seed + b`` and the policy
@@ -13,17 +13,9 @@ import argparse
 import json
 import sys
 
-from baselines.rollout import (EpisodeLog, add_config_arguments, config_from_args,
-                               positive_int, run_episodes)
-from baselines.scripted import ClockwisePolicy
-from ffire_marl.config import FireConfig
-
-
-def run_baseline(config: FireConfig, episodes: int, *, seed: int = 0, num_envs: int = 256,
-                 progress: bool = False) -> EpisodeLog:
-    """``episodes`` episodes of the clockwise agent under ``config``."""
-    return run_episodes(ClockwisePolicy(config, seed), config, episodes, num_envs=num_envs,
-                        seed=seed, progress=progress, desc="baseline")
+from baselines.agents.scripted import run_baseline
+from baselines.cli.options import (add_config_arguments, config_from_args, format_summary,
+                                   json_safe, positive_int)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,33 +32,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
 
 
-def format_summary(s: dict, config: FireConfig) -> str:
-    n = config.grid_size
-    lines = [
-        f"clockwise baseline, {n}x{n}, {config.n_bulldozers} bulldozer(s), "
-        f"{s['episodes']} episodes",
-        f"  mean return      {s['mean_return']:9.1f}  (std {s['std_return']:.1f}, "
-        f"stderr {s['stderr_return']:.2f})",
-        f"  min / max        {s['min_return']:9.1f} / {s['max_return']:.1f}",
-        f"  death rate       {s['death_rate']:9.2%}",
-        f"  containment rate {s['containment_rate']:9.2%}",
-        f"  mean length      {s['mean_length']:9.1f} steps",
-        f"  speed            {s['steps_per_s']:9.0f} steps/s",
-    ]
-    return "\n".join(lines)
-
-
 def main(args: argparse.Namespace) -> int:
-    config = config_from_args(args)
-    progress = not args.no_progress
+    try:
+        config = config_from_args(args)
+    except ValueError as e:
+        print(f"ffire baseline: error: {e}", file=sys.stderr)
+        return 2
     log = run_baseline(config, args.episodes, seed=args.seed, num_envs=args.num_envs,
-                       progress=progress)
+                       progress=not args.no_progress)
     s = log.summary()
     if args.out:
         log.to_csv(args.out)
     if args.json:
-        out = {k: (None if isinstance(v, float) and v != v else v) for k, v in s.items()}
-        out = dict(out, seed=args.seed, num_envs=args.num_envs, config=config.to_dict())
+        out = dict(json_safe(s), seed=args.seed, num_envs=args.num_envs, config=config.to_dict())
         if args.out:
             out["out"] = str(args.out)
         print(json.dumps(out))

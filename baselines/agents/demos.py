@@ -1,4 +1,4 @@
-"""Demonstration episodes from the clockwise scripted agent (SPEC §2).
+"""Demonstration episodes from the clockwise scripted agent (``docs/baselines.md``).
 
 The scripted agent runs on a batch of environments; an episode is cut at the step
 that pays the containment reward (``StepResult.newly_contained``) and that last
@@ -9,7 +9,7 @@ Failed attempts are discarded: the bulldozer died, the fire burnt out, the step 
 truncated the episode, or (an early exit that changes nothing) the fire reached the
 border so that containment has become impossible. An episode whose containment step is
 also the step its bulldozer died on (rare: both on one step) is discarded too, since its
-last transition could not honestly be stored as non-terminal; ``DemoStats`` counts them.
+last transition could not honestly be stored as non-terminal.
 
 Transitions are single-bulldozer (k = 1). ``next_actions[t]`` is the action the scripted
 agent takes in ``next_obs[t]``; for the cut last transition it is the action it would
@@ -22,7 +22,6 @@ File format: one ``.npz`` (``np.savez_compressed``) holding the arrays of
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 import zipfile
@@ -31,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.rollout import add_config_arguments, config_from_args, positive_int
-from baselines.scripted import ClockwisePolicy
+from baselines.agents.scripted import ClockwisePolicy
+from baselines.formats import check_header
 from ffire_marl.config import FireConfig
 from ffire_marl.core import FireCore
 
@@ -70,7 +69,6 @@ class DemoStats:
     episodes: int
     transitions: int
     attempts: int
-    died_on_containment: int
     seconds: float
 
     @property
@@ -105,82 +103,9 @@ def generate_demos(config: FireConfig, n_episodes: int, *, seed: int = 0, num_en
     if not isinstance(max_attempts, (int, np.integer)) or max_attempts < 1:
         raise ValueError(f"max_attempts must be a positive integer, got {max_attempts!r}")
     t0 = time.perf_counter()
-    B = int(min(num_envs, max_attempts))
-    N, C = config.grid_size, config.n_planes
-    core = FireCore(config, num_envs=B, seed=seed)
-    policy = ClockwisePolicy(config, seed)
-    ar = np.arange(B)
-
-    L = 64  # per-env trajectory buffers, grown on demand
-    buf_obs = np.zeros((B, L + 1, C, N, N), np.uint8)
-    buf_act = np.zeros((B, L + 1), np.int64)
-    buf_rew = np.zeros((B, L), np.float32)
-    t = np.zeros(B, np.int64)           # transitions so far in each env's episode
-    active = np.ones(B, np.bool_)       # env runs an attempt
-    attempt_id = np.arange(B)           # start order of the attempt each env runs
-    started = B
-    # Outcome by start order: an episode's data (success), or None (failure). The kept
-    # episodes are the first n successes *in start order*, not in finishing order, so
-    # that short episodes (which finish first) are not favoured.
-    outcome: dict[int, tuple | None] = {}
-    prefix = 0            # attempts 0..prefix-1 are all resolved
-    prefix_successes = 0
-    died_on_containment = 0
-
-    core.reset()
-    obs = core.observe()
-    buf_obs[:, 0] = obs[:, 0]
-    while prefix_successes < n_episodes and active.any():
-        if t.max() >= L:  # grow the buffers
-            buf_obs = np.concatenate([buf_obs, np.zeros_like(buf_obs[:, 1:])], axis=1)
-            buf_act = np.concatenate([buf_act, np.zeros_like(buf_act[:, 1:])], axis=1)
-            buf_rew = np.concatenate([buf_rew, np.zeros_like(buf_rew)], axis=1)
-            L *= 2
-        act = policy(obs, core)
-        buf_act[ar, t] = act[:, 0]
-        res = core.step(act)
-        buf_rew[ar, t] = res.rewards[:, 0]
-        t += active
-        obs = core.observe()
-        buf_obs[ar, t] = obs[:, 0]
-
-        success = active & res.newly_contained & ~res.terminated
-        died_on_containment += int((active & res.newly_contained & res.terminated).sum())
-        failed = active & ~success & (res.terminated | res.truncated | core.escaped
-                                      | res.newly_contained)
-        finished = success | failed
-        if not finished.any():
-            continue
-        if success.any():
-            idx = np.flatnonzero(success)
-            nxt = policy(obs[idx], core)  # the action it would take from s'
-            buf_act[idx, t[idx]] = nxt[:, 0]
-            for b in idx:
-                n = int(t[b])
-                outcome[int(attempt_id[b])] = (buf_obs[b, :n + 1].copy(),
-                                               buf_act[b, :n + 1].copy(), buf_rew[b, :n].copy())
-        for b in np.flatnonzero(failed):
-            outcome[int(attempt_id[b])] = None
-        while prefix in outcome and prefix_successes < n_episodes:
-            prefix_successes += outcome[prefix] is not None
-            prefix += 1
-        if prefix_successes >= n_episodes:
-            break
-        idx = np.flatnonzero(finished)
-        n_new = min(len(idx), max_attempts - started)
-        active[idx[n_new:]] = False
-        if n_new > 0:
-            mask = np.zeros(B, np.bool_)
-            mask[idx[:n_new]] = True
-            core.reset(mask)
-            attempt_id[idx[:n_new]] = np.arange(started, started + n_new)
-            started += n_new
-            t[mask] = 0
-            obs = core.observe()
-            buf_obs[mask, 0] = obs[mask, 0]
-
-    attempts = prefix  # the attempts that decided the result (later ones are dropped)
-    kept = [outcome[i] for i in range(prefix) if outcome[i] is not None]
+    collector = _Collector(config, int(min(num_envs, max_attempts)), seed, n_episodes,
+                           int(max_attempts))
+    kept, attempts = collector.run()
     if len(kept) < n_episodes:
         raise RuntimeError(
             f"only {len(kept)} of {n_episodes} demonstration episodes reached containment "
@@ -197,9 +122,108 @@ def generate_demos(config: FireConfig, n_episodes: int, *, seed: int = 0, num_en
         episode_lengths=lengths,
     )
     tr.stats = DemoStats(episodes=n_episodes, transitions=len(tr), attempts=attempts,
-                         died_on_containment=died_on_containment,
                          seconds=time.perf_counter() - t0)
     return tr
+
+
+class _Collector:
+    """Scripted attempts on a batch of B envs, each env's trajectory in its own buffer.
+
+    An attempt's outcome is stored by its start order: its (obs, actions, rewards) on
+    success, None on failure. The attempts ``0 .. prefix - 1`` are all resolved, and the
+    run stops once they hold ``n_episodes`` successes (or no attempt may start).
+    """
+
+    def __init__(self, config: FireConfig, B: int, seed: int, n_episodes: int,
+                 max_attempts: int):
+        N, C = config.grid_size, config.n_planes
+        self.core = FireCore(config, num_envs=B, seed=seed)
+        self.policy = ClockwisePolicy(config, seed)
+        self.n_episodes, self.max_attempts = n_episodes, max_attempts
+        self.L = 64  # per-env trajectory buffers, grown on demand
+        self.obs_buf = np.zeros((B, self.L + 1, C, N, N), np.uint8)
+        self.act_buf = np.zeros((B, self.L + 1), np.int64)
+        self.rew_buf = np.zeros((B, self.L), np.float32)
+        self.t = np.zeros(B, np.int64)          # transitions so far in each env's episode
+        self.active = np.ones(B, np.bool_)      # env runs an attempt
+        self.attempt_id = np.arange(B)          # start order of the attempt each env runs
+        self.started = B
+        self.outcome: dict[int, tuple | None] = {}
+        self.prefix = 0
+        self.prefix_successes = 0
+
+    def run(self) -> tuple[list[tuple], int]:
+        """(the kept episodes in start order, the attempts that decided them)."""
+        self.core.reset()
+        self.obs = self.core.observe()
+        self.obs_buf[:, 0] = self.obs[:, 0]
+        while self.prefix_successes < self.n_episodes and self.active.any():
+            success, failed = self._step()
+            if not (success.any() or failed.any()):
+                continue
+            self._resolve(success, failed)
+            if self.prefix_successes >= self.n_episodes:
+                break
+            self._restart(np.flatnonzero(success | failed))
+        kept = [self.outcome[i] for i in range(self.prefix) if self.outcome[i] is not None]
+        return kept, self.prefix
+
+    def _step(self) -> tuple[np.ndarray, np.ndarray]:
+        """One step of every env: (attempts that succeeded, attempts that failed).
+
+        A failure: the bulldozer died, the fire burnt out, the step limit truncated the
+        episode, the fire reached the border (containment has become impossible), or
+        containment came on the step the bulldozer died, whose last transition could
+        not honestly be stored as non-terminal.
+        """
+        if self.t.max() >= self.L:
+            self.obs_buf = np.concatenate([self.obs_buf, np.zeros_like(self.obs_buf[:, 1:])], axis=1)
+            self.act_buf = np.concatenate([self.act_buf, np.zeros_like(self.act_buf[:, 1:])], axis=1)
+            self.rew_buf = np.concatenate([self.rew_buf, np.zeros_like(self.rew_buf)], axis=1)
+            self.L *= 2
+        core, ar, active = self.core, np.arange(len(self.t)), self.active
+        act = self.policy(self.obs, core)
+        self.act_buf[ar, self.t] = act[:, 0]
+        res = core.step(act)
+        self.rew_buf[ar, self.t] = res.rewards[:, 0]
+        self.t += active
+        self.obs = core.observe()
+        self.obs_buf[ar, self.t] = self.obs[:, 0]
+        success = active & res.newly_contained & ~res.terminated
+        failed = active & ~success & (res.terminated | res.truncated | core.escaped
+                                      | res.newly_contained)
+        return success, failed
+
+    def _resolve(self, success: np.ndarray, failed: np.ndarray) -> None:
+        if success.any():
+            idx = np.flatnonzero(success)
+            nxt = self.policy(self.obs[idx], self.core)  # the action it would take from s'
+            self.act_buf[idx, self.t[idx]] = nxt[:, 0]
+            for b in idx:
+                n = int(self.t[b])
+                self.outcome[int(self.attempt_id[b])] = (
+                    self.obs_buf[b, :n + 1].copy(), self.act_buf[b, :n + 1].copy(),
+                    self.rew_buf[b, :n].copy())
+        for b in np.flatnonzero(failed):
+            self.outcome[int(self.attempt_id[b])] = None
+        while self.prefix in self.outcome and self.prefix_successes < self.n_episodes:
+            self.prefix_successes += self.outcome[self.prefix] is not None
+            self.prefix += 1
+
+    def _restart(self, finished: np.ndarray) -> None:
+        """New attempts in the finished envs, as many as may still start."""
+        n_new = min(len(finished), self.max_attempts - self.started)
+        self.active[finished[n_new:]] = False
+        if n_new <= 0:
+            return
+        mask = np.zeros(len(self.t), np.bool_)
+        mask[finished[:n_new]] = True
+        self.core.reset(mask)
+        self.attempt_id[finished[:n_new]] = np.arange(self.started, self.started + n_new)
+        self.started += n_new
+        self.t[mask] = 0
+        self.obs = self.core.observe()
+        self.obs_buf[mask, 0] = self.obs[mask, 0]
 
 
 # --------------------------------------------------------------------------------------
@@ -240,11 +264,7 @@ def _open(path):
     except (zipfile.BadZipFile, OSError, KeyError, ValueError, EOFError) as e:
         raise ValueError(f"{str(path)!r} is not a readable ffire demonstrations file "
                          f"({type(e).__name__}: {e})") from e
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ValueError(f"{str(path)!r} is not an ffire demonstrations file (no '{FORMAT}' metadata)")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{str(path)!r}: demonstrations format version "
-                         f"{meta.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+    check_header(meta, path, FORMAT, FORMAT_VERSION, "demonstrations file")
     return meta, arrays
 
 
@@ -252,15 +272,18 @@ def load_demos(path, config: FireConfig) -> Transitions:
     """Read a demonstrations file, refusing one made under a different config.
 
     Every field of the config (grid size, dug-plane encoding and every rule) must equal
-    the file's; otherwise ``ValueError`` names the differing fields.
+    the file's; otherwise ``ValueError`` names the differing fields. A field the file
+    does not record has its default.
     """
     meta, arrays = _open(path)
+    try:
+        have = FireConfig.from_dict(meta.get("config", {})).to_dict()
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{str(path)!r}: its config cannot be read ({e})") from None
     want = config.to_dict()
-    have = meta.get("config", {})
-    diff = sorted(k for k in set(want) | set(have) if want.get(k, "<missing>") != have.get(k, "<missing>"))
+    diff = sorted(k for k in want if want[k] != have[k])
     if diff:
-        detail = ", ".join(f"{k}: file {have.get(k, '<missing>')!r} != requested "
-                           f"{want.get(k, '<missing>')!r}" for k in diff)
+        detail = ", ".join(f"{k}: file {have[k]!r} != requested {want[k]!r}" for k in diff)
         raise ValueError(f"{str(path)!r} was made with a different config ({detail}); "
                          f"regenerate it with `ffire demos`")
     tr = Transitions(**arrays)
@@ -272,31 +295,3 @@ def load_demos(path, config: FireConfig) -> Transitions:
         raise ValueError(f"{str(path)!r}: inconsistent array shapes for a {n}x{n} grid "
                          f"(corrupt demonstrations file?)")
     return tr
-
-
-# --------------------------------------------------------------------------------------
-# CLI: ffire demos
-# --------------------------------------------------------------------------------------
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--count", type=positive_int, default=1000,
-                        help="successful demonstration episodes to keep (default 1000)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--out", required=True, help="output .npz file")
-    parser.add_argument("--num-envs", type=positive_int, default=256,
-                        help="environments run in parallel (default 256)")
-    parser.add_argument("--max-attempts", type=positive_int, default=None,
-                        help="episodes to try at most (default 50 * count + 1000)")
-    add_config_arguments(parser, multi_agent=False)
-
-
-def main(args: argparse.Namespace) -> int:
-    config = config_from_args(args)
-    tr = generate_demos(config, args.count, seed=args.seed, num_envs=args.num_envs,
-                        max_attempts=args.max_attempts)
-    path = save_demos(args.out, tr, config, args.seed)
-    s = tr.stats
-    print(f"demonstrations: {s.episodes} episodes, {s.transitions} transitions "
-          f"({s.mean_transitions:.2f} per episode) on {config.grid_size}x{config.grid_size}")
-    print(f"attempts: {s.attempts} (success rate {s.success_rate:.1%}), "
-          f"{s.seconds:.2f} s, written to {path}")
-    return 0

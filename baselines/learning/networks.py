@@ -1,4 +1,4 @@
-"""The two value networks of the paper (SPEC §3), stacked over R independent runs.
+"""The two value networks of the paper, stacked over R independent runs.
 
 * plain MLP: 3N² inputs -> 50 sigmoid units -> 4 linear outputs (Q-values);
 * dueling MLP: two *separate* 50-unit sigmoid streams from the input, a value stream
@@ -10,7 +10,7 @@ tensor, and the layer weights are *views* of it (``W1`` is ``(R, in, hidden)`` a
 on). The forward pass is one ``torch.baddbmm`` per layer over all runs; the backward
 pass is written by hand (no autograd: this two-layer net's gradient is a handful of
 batched matrix products, and it writes straight into the flat gradient tensor that the
-fused optimizer reads). ``tests/test_networks.py`` checks it against autograd.
+fused optimizer reads). The tests check it against autograd.
 
 Weights are Glorot-uniform and biases zero, as Keras initialised ``Dense`` layers; each
 run draws its weights from its own ``torch.Generator``, so run r's initial network does
@@ -28,9 +28,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
-N_ACTIONS = 4
+from ffire_marl.core import N_ACTIONS
 
 
 @dataclass
@@ -139,6 +140,18 @@ class StackedMLP:
     def q_values(self, params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         return self.forward(params, x)[0]
 
+    def run_q_function(self, params: torch.Tensor, r: int):
+        """Run r's Q-function alone, ``q(x (n, in) float32 ndarray) -> (n, A) ndarray``,
+        on a copy of its parameters (row r of ``params``)."""
+        net = StackedMLP(1, self.n_inputs, self.hidden, self.n_actions, self.dueling)
+        row = params[r].reshape(1, -1).contiguous().clone()
+
+        def q(x: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return net.q_values(row, torch.from_numpy(x).reshape(1, len(x), -1))[0].numpy()
+
+        return q
+
     def backward(self, params: torch.Tensor, cache: ForwardCache, grad_q: torch.Tensor,
                  out: torch.Tensor | None = None) -> torch.Tensor:
         """Gradient of a loss w.r.t. the parameters, given dLoss/dQ ``(R, B, A)``.
@@ -172,68 +185,3 @@ class StackedMLP:
         torch.bmm(x.transpose(1, 2), g_pre, out=g["W1"])
         torch.sum(g_pre, dim=1, keepdim=True, out=g["b1"])
         return out
-
-
-def reference_module(net: StackedMLP, params_row: torch.Tensor) -> torch.nn.Module:
-    """A plain ``nn.Module`` computing run ``params_row``'s network with autograd.
-
-    Used by the tests (gradient check) and the speed benchmark (reference loop).
-    ``params_row`` is one row ``(P,)`` of a parameter tensor; it is copied.
-    """
-    v = net.views(params_row.detach().reshape(1, -1).clone())
-    D, H, A = net.n_inputs, net.hidden, net.n_actions
-
-    class _Ref(torch.nn.Module):
-        def __init__(self):
-            super().__init__()
-            if net.dueling:
-                self.v1 = torch.nn.Linear(D, H)
-                self.a1 = torch.nn.Linear(D, H)
-                self.v2 = torch.nn.Linear(H, 1)
-                self.a2 = torch.nn.Linear(H, A)
-                with torch.no_grad():
-                    self.v1.weight.copy_(v["W1"][0, :, :H].T)
-                    self.v1.bias.copy_(v["b1"][0, 0, :H])
-                    self.a1.weight.copy_(v["W1"][0, :, H:].T)
-                    self.a1.bias.copy_(v["b1"][0, 0, H:])
-                    self.v2.weight.copy_(v["Wv"][0].T)
-                    self.v2.bias.copy_(v["bv"][0, 0])
-                    self.a2.weight.copy_(v["Wa"][0].T)
-                    self.a2.bias.copy_(v["ba"][0, 0])
-            else:
-                self.l1 = torch.nn.Linear(D, H)
-                self.l2 = torch.nn.Linear(H, A)
-                with torch.no_grad():
-                    self.l1.weight.copy_(v["W1"][0].T)
-                    self.l1.bias.copy_(v["b1"][0, 0])
-                    self.l2.weight.copy_(v["W2"][0].T)
-                    self.l2.bias.copy_(v["b2"][0, 0])
-
-        def forward(self, x):
-            if net.dueling:
-                val = self.v2(torch.sigmoid(self.v1(x)))
-                adv = self.a2(torch.sigmoid(self.a1(x)))
-                return val + adv - adv.mean(dim=-1, keepdim=True)
-            return self.l2(torch.sigmoid(self.l1(x)))
-
-        def flat_grad(self) -> torch.Tensor:
-            """The parameters' ``.grad`` in :class:`StackedMLP`'s layout, shape (P,)."""
-            out = net.zeros(1)
-            g = net.views(out)
-            if net.dueling:
-                g["W1"][0, :, :H] = self.v1.weight.grad.T
-                g["b1"][0, 0, :H] = self.v1.bias.grad
-                g["W1"][0, :, H:] = self.a1.weight.grad.T
-                g["b1"][0, 0, H:] = self.a1.bias.grad
-                g["Wv"][0] = self.v2.weight.grad.T
-                g["bv"][0, 0] = self.v2.bias.grad
-                g["Wa"][0] = self.a2.weight.grad.T
-                g["ba"][0, 0] = self.a2.bias.grad
-            else:
-                g["W1"][0] = self.l1.weight.grad.T
-                g["b1"][0, 0] = self.l1.bias.grad
-                g["W2"][0] = self.l2.weight.grad.T
-                g["b2"][0, 0] = self.l2.bias.grad
-            return out[0]
-
-    return _Ref()

@@ -1,0 +1,175 @@
+"""Batched episode runner and episode statistics.
+
+Shared by the scripted baseline and the greedy evaluation of trained policies. A
+*policy* is any callable ``policy(obs, core) -> actions`` with ``obs`` the (B, k, C, N, N)
+int8 array of ``core.observe()`` and ``core`` the :class:`FireCore`
+(a policy may read ``core.done`` and the like); it returns (B, k) integer actions.
+Actions of finished envs and dead bulldozers are ignored by the core.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ffire_marl.config import FireConfig
+from ffire_marl.core import FireCore
+
+Policy = Callable[[np.ndarray, FireCore], np.ndarray]
+
+
+@dataclass
+class EpisodeLog:
+    """One row per finished episode, in the order the episodes finished."""
+
+    returns: np.ndarray    # float64
+    lengths: np.ndarray    # int64, steps
+    died: np.ndarray       # bool: some bulldozer died
+    contained: np.ndarray  # bool: the containment reward was paid
+    wall_s: float = 0.0
+    total_steps: int = 0   # environment steps (sum of lengths)
+
+    def __len__(self) -> int:
+        return len(self.returns)
+
+    def summary(self) -> dict:
+        n = len(self.returns)
+        r = self.returns
+        std = float(r.std(ddof=1)) if n > 1 else 0.0
+        return {
+            "mean_return": float(r.mean()) if n else math.nan,
+            "std_return": std,
+            "stderr_return": std / math.sqrt(n) if n else math.nan,
+            "min_return": float(r.min()) if n else math.nan,
+            "max_return": float(r.max()) if n else math.nan,
+            "death_rate": float(self.died.mean()) if n else math.nan,
+            "containment_rate": float(self.contained.mean()) if n else math.nan,
+            "mean_length": float(self.lengths.mean()) if n else math.nan,
+            "episodes": int(n),
+            "steps_per_s": self.total_steps / self.wall_s if self.wall_s > 0 else math.nan,
+        }
+
+    def to_csv(self, path) -> None:
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["episode", "return", "length", "died", "contained"])
+            for i in range(len(self.returns)):
+                w.writerow([i, repr(float(self.returns[i])), int(self.lengths[i]),
+                            int(bool(self.died[i])), int(bool(self.contained[i]))])
+
+
+def run_episodes(policy: Policy, config: FireConfig, episodes: int, *, num_envs: int = 256,
+                 seed: int = 0, progress: bool = False, desc: str = "") -> EpisodeLog:
+    """Run exactly ``episodes`` episodes of ``policy`` over a batch of environments.
+
+    Env b of the core is seeded with ``seed + b``; the batch holds
+    ``min(num_envs, episodes)`` envs. Finished envs are reset (and their episode
+    recorded) while fewer than ``episodes`` episodes have been started, so the result is
+    deterministic for a given (policy, seed, num_envs).
+
+    ``obs`` handed to the policy is one buffer, refilled every step: copy what you keep.
+
+    Episode return: for k = 1 the bulldozer's return; for k > 1 the sum over steps of
+    the mean reward over the bulldozers alive at the start of the step (the team reward
+    in team mode).
+    """
+    for name, v in (("episodes", episodes), ("num_envs", num_envs)):
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    episodes = int(episodes)
+    B = min(int(num_envs), episodes)
+    core = FireCore(config, num_envs=B, seed=seed)
+    log = _Recorder(episodes, B)
+    obs = np.empty((B, config.n_bulldozers, config.n_planes, config.grid_size,
+                    config.grid_size), np.int8)
+    started = B
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, desc=desc or "episodes", unit="ep", leave=False)
+    t0 = time.perf_counter()
+    core.reset()
+    try:
+        while log.n_done < episodes:
+            core.observe(out=obs)
+            ended = log.step(core, np.asarray(policy(obs, core)))
+            if len(ended):
+                if bar is not None:
+                    bar.update(len(ended))
+                n_new = min(len(ended), episodes - started)
+                if n_new > 0:  # restart as many as are still to be started
+                    mask = np.zeros(B, np.bool_)
+                    mask[ended[:n_new]] = True
+                    core.reset(mask)
+                    started += n_new
+    finally:
+        if bar is not None:
+            bar.close()
+    return log.result(time.perf_counter() - t0)
+
+
+class RunningEpisodes:
+    """The running episode of each of n envs (or runs): its return, its length in steps
+    and whether a bulldozer died in it."""
+
+    def __init__(self, n: int):
+        self.ret = np.zeros(n, np.float64)
+        self.length = np.zeros(n, np.int64)
+        self.died = np.zeros(n, np.bool_)
+
+    def add(self, mask: np.ndarray, rewards: np.ndarray, died: np.ndarray) -> None:
+        """One step of the envs in ``mask``: their reward and whether one died."""
+        self.ret[mask] += rewards[mask]
+        self.length[mask] += 1
+        self.died[mask] |= died[mask]
+
+    def clear(self, idx) -> None:
+        self.ret[idx] = 0.0
+        self.length[idx] = 0
+        self.died[idx] = False
+
+
+class _Recorder:
+    """The running episodes of a batch and the rows of the episodes that ended."""
+
+    def __init__(self, episodes: int, num_envs: int):
+        self.log = EpisodeLog(returns=np.empty(episodes, np.float64),
+                              lengths=np.empty(episodes, np.int64),
+                              died=np.empty(episodes, np.bool_),
+                              contained=np.empty(episodes, np.bool_))
+        self.running = RunningEpisodes(num_envs)
+        self.n_done = 0
+
+    def step(self, core: FireCore, actions: np.ndarray) -> np.ndarray:
+        """Step ``core``; returns the envs whose episode ended, their rows recorded."""
+        running = ~core.done
+        if core.n_bulldozers == 1:
+            res = core.step(actions)
+            r = res.rewards[:, 0]
+        else:
+            alive0 = core.alive.copy()
+            res = core.step(actions)
+            n_alive = alive0.sum(axis=1)
+            r = (res.rewards * alive0).sum(axis=1) / np.maximum(n_alive, 1)
+        self.running.add(running, r, res.died.any(axis=1))
+        self.log.total_steps += int(running.sum())
+        idx = np.flatnonzero(res.terminated | res.truncated)
+        if len(idx):
+            j, log = slice(self.n_done, self.n_done + len(idx)), self.log
+            log.returns[j] = self.running.ret[idx]
+            log.lengths[j] = self.running.length[idx]
+            log.died[j] = self.running.died[idx]
+            log.contained[j] = core.contained[idx]
+            self.n_done += len(idx)
+            self.running.clear(idx)
+        return idx
+
+    def result(self, wall_s: float) -> EpisodeLog:
+        self.log.wall_s = wall_s
+        return self.log

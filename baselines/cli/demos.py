@@ -1,0 +1,39 @@
+"""``ffire demos``: successful scripted episodes, cut at containment, to a ``.npz`` file
+(:mod:`baselines.agents.demos` describes the episodes and the file)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from baselines.agents.demos import generate_demos, save_demos
+from baselines.cli.options import add_config_arguments, config_from_args, positive_int
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--count", type=positive_int, default=1000,
+                        help="successful demonstration episodes to keep (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", required=True, help="output .npz file")
+    parser.add_argument("--num-envs", type=positive_int, default=256,
+                        help="environments run in parallel (default 256)")
+    parser.add_argument("--max-attempts", type=positive_int, default=None,
+                        help="episodes to try at most (default 50 * count + 1000)")
+    add_config_arguments(parser, multi_agent=False)
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        config = config_from_args(args)
+        tr = generate_demos(config, args.count, seed=args.seed, num_envs=args.num_envs,
+                            max_attempts=args.max_attempts)
+    except (ValueError, RuntimeError) as e:
+        print(f"ffire demos: error: {e}", file=sys.stderr)
+        return 2
+    path = save_demos(args.out, tr, config, args.seed)
+    s = tr.stats
+    print(f"demonstrations: {s.episodes} episodes, {s.transitions} transitions "
+          f"({s.mean_transitions:.2f} per episode) on {config.grid_size}x{config.grid_size}")
+    print(f"attempts: {s.attempts} (success rate {s.success_rate:.1%}), "
+          f"{s.seconds:.2f} s, written to {path}")
+    return 0

@@ -1,0 +1,75 @@
+"""``ffire evaluate DIR``: the greedy policies of a training run's latest checkpoint.
+
+Each run's network plays ``--episodes`` episodes greedily; the command prints the same
+statistics as ``ffire baseline`` for every run, then their mean, spread and 95 % interval
+over runs and the best run. ``--json`` prints one JSON object instead; ``--gif FILE``
+records one greedy episode of the best (or ``--gif-run``) run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import torch
+
+from baselines.cli.options import format_summary, json_safe, positive_int
+from baselines.experiments.evaluate import TrainedRuns, evaluate_runs, record_gif
+from baselines.runs.folder import TrainError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", metavar="DIR", help="an `ffire train` output folder")
+    parser.add_argument("--episodes", type=positive_int, default=1000,
+                        help="greedy episodes per run (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default 0)")
+    parser.add_argument("--num-envs", type=positive_int, default=256,
+                        help="environments run in parallel (default 256)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--gif", default=None, metavar="FILE",
+                        help="record one greedy episode of the best run as a GIF")
+    parser.add_argument("--gif-run", type=int, default=None, metavar="SEED",
+                        help="record this seed's run instead of the best one")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    torch.set_num_threads(1)
+    try:
+        runs = TrainedRuns(args.run_dir)
+    except TrainError as e:
+        print(f"ffire evaluate: error: {e}", file=sys.stderr)
+        return 2
+    if args.gif and args.gif_run is not None and args.gif_run not in runs.seeds:
+        print(f"ffire evaluate: error: --gif-run {args.gif_run} is not one of the seeds "
+              f"{runs.seeds}", file=sys.stderr)
+        return 2
+    per_run, over = evaluate_runs(runs, args.episodes, seed=args.seed, num_envs=args.num_envs,
+                                  progress=not args.no_progress)
+    gif_info = None
+    if args.gif:
+        seed = over["best_seed"] if args.gif_run is None else args.gif_run
+        steps = record_gif(runs.policy(runs.seeds.index(seed)), runs.fire, args.gif,
+                           seed=args.seed)
+        gif_info = dict(path=str(args.gif), seed=seed, steps=steps)
+    cfg = runs.config
+    if args.json:
+        print(json.dumps(dict(run_dir=str(args.run_dir), algo=cfg["algo"], episodes=args.episodes,
+                              seed=args.seed, runs=[json_safe(x) for x in per_run],
+                              over_runs=json_safe(over), gif=gif_info, config=runs.fire.to_dict())))
+        return 0
+    print(f"greedy policies of {args.run_dir} ({cfg['algo']}, {cfg['demos'].get('episodes', 0)} "
+          f"demos, {cfg['episodes']} training episodes per run)")
+    for x in per_run:
+        text = format_summary(x, runs.fire, what="greedy policy").splitlines()
+        print(f"seed {x['seed']}: {text[0]}")
+        print("\n".join(text[1:]))
+    print(f"over {len(per_run)} runs: mean return {over['mean_return']:.1f} "
+          f"(sd over runs {over['sd_over_runs']:.1f}, stderr {over['stderr_over_runs']:.1f}, "
+          f"95 % CI [{over['ci95_low']:.1f}, {over['ci95_high']:.1f}]); "
+          f"best seed {over['best_seed']} ({over['best_mean_return']:.1f}); "
+          f"death rate {over['death_rate']:.2%}, containment {over['containment_rate']:.2%}")
+    if gif_info:
+        print(f"GIF of seed {gif_info['seed']} ({gif_info['steps']} steps) written to {args.gif}")
+    return 0

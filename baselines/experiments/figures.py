@@ -1,0 +1,134 @@
+"""The figures: the paper's Fig. 4 from compact results, and the learning curve of one
+``ffire train`` run (matplotlib, Agg backend).
+
+The learning curve is the return per episode, smoothed per seed with a moving average
+over ``smooth`` (100) episodes, then averaged over seeds, with a ±1 sd band over seeds;
+the clockwise baseline is a horizontal line.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from baselines.experiments import paper
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _grid_size(run_dir) -> int | None:
+    path = Path(run_dir) / "config.json"
+    try:
+        return int(json.loads(path.read_text())["fire_config"]["grid_size"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def fig4(results: dict, path: Path, smooth: int = 2) -> None:
+    """Fig. 4: 2 rows (grid sizes) x 3 columns (demonstrations), mean ± sd over seeds."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True)
+    for i, n in enumerate((10, 14)):
+        base = results.get(f"baseline_N{n}")
+        for j, demos in enumerate((0, 100, 1000)):
+            ax = axes[i, j]
+            for algo, label in paper.LABELS.items():
+                r = results.get(f"N{n}_d{demos}_{algo}")
+                if r is None:
+                    continue
+                c = np.asarray(r["curve"], dtype=np.float64)  # (seeds, blocks) block means
+                if smooth > 1:  # moving average over blocks, as the paper smoothed episodes
+                    k = np.ones(smooth) / smooth
+                    c = np.stack([np.convolve(row, k, mode="valid") for row in c])
+                x = (np.arange(c.shape[1]) + smooth / 2) * r["curve_block"]
+                mu, sd = c.mean(0), c.std(0)
+                ax.plot(x, mu, label=label, lw=1.2)
+                ax.fill_between(x, mu - sd, mu + sd, alpha=0.2)
+            if base:
+                ax.axhline(np.mean(base["final_mean"]), color="k", ls="--", lw=1, label="Baseline")
+            ax.set_title(f"{n}×{n}, {demos} demonstration episodes")
+            ax.set_ylim(-1200, 2000)
+            ax.grid(alpha=0.3)
+            if i == 1:
+                ax.set_xlabel("episode")
+            if j == 0:
+                ax.set_ylabel("return")
+    legend = {}  # label -> handle, over every panel (a panel may lack some learners)
+    for ax in axes.flat:
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, h)
+    if legend:
+        fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=5)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def read_returns(run_dir) -> tuple[list[int], np.ndarray]:
+    """(seeds, returns (n_seeds, n_episodes)) from ``run_dir/episodes.csv``.
+
+    Seeds with fewer episodes than the others are cut to the common length.
+    """
+    path = Path(run_dir)
+    if path.is_dir():
+        path = path / "episodes.csv"
+    per: dict[int, dict[int, float]] = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            per.setdefault(int(row["seed"]), {})[int(row["episode"])] = float(row["return"])
+    seeds = sorted(per)
+    n = min(len(per[s]) for s in seeds)
+    out = np.array([[per[s][e] for e in range(n)] for s in seeds], dtype=np.float64)
+    return seeds, out
+
+
+def moving_average(x: np.ndarray, k: int) -> np.ndarray:
+    """Trailing mean over the last k episodes along the last axis (shorter at the start)."""
+    c = np.cumsum(np.concatenate([np.zeros(x.shape[:-1] + (1,)), x], axis=-1), axis=-1)
+    n = x.shape[-1]
+    i = np.arange(1, n + 1)
+    lo = np.maximum(i - k, 0)
+    return (c[..., i] - c[..., lo]) / (i - lo)
+
+
+def plot_learning_curve(run_dir, out, *, smooth: int = 100, baseline: float | None = None,
+                        published: float | None = None, title: str | None = None) -> Path:
+    """Mean ± sd over seeds of the smoothed return per episode -> PNG ``out``; the
+    baseline line is the paper's for the run's grid size unless ``baseline`` is given."""
+    plt = _pyplot()
+    if baseline is None:
+        baseline = paper.BASELINE.get(_grid_size(run_dir))
+    seeds, ret = read_returns(run_dir)
+    sm = moving_average(ret, smooth)
+    mean, sd = sm.mean(axis=0), sm.std(axis=0, ddof=1) if len(seeds) > 1 else np.zeros(sm.shape[1])
+    ep = np.arange(1, ret.shape[1] + 1)
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    ax.plot(ep, mean, color="C0", lw=1.4, label=f"mean over {len(seeds)} seeds")
+    ax.fill_between(ep, mean - sd, mean + sd, color="C0", alpha=0.25, lw=0, label="±1 sd over seeds")
+    if baseline is not None:
+        ax.axhline(baseline, color="k", ls="--", lw=1, label=f"clockwise baseline ({baseline:.0f})")
+    if published is not None:
+        ax.axhline(published, color="C3", ls=":", lw=1.2,
+                   label=f"paper, last 2500 ({published:.0f})")
+    ax.set_xlabel("episode")
+    ax.set_ylabel(f"return (moving average over {smooth} episodes)")
+    ax.set_title(title or str(run_dir))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

@@ -1,0 +1,312 @@
+"""``ffire report``'s document: Tables II–VII and Fig. 4 of the paper beside ours.
+
+Reads only the compact results (``DIR/results/*.json``, or a folder of them), so a
+committed results folder is enough to rebuild the report. :func:`write_report` writes
+``reproduction.md`` and ``figures/fig4.png`` into a docs folder and copies the compact
+results to its ``results/`` so that they can be committed with the report.
+
+Statistics per setting: each seed's mean return over the last ``last`` episodes (2500
+in the paper); over seeds their mean, standard deviation, best seed and a 95 %
+Student-t confidence interval of the mean
+(:func:`baselines.experiments.statistics.seed_stats`). The paper's published mean gets a
+mark where it falls outside that interval.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from baselines.experiments import paper
+from baselines.experiments.figures import fig4
+from baselines.experiments.protocol import preset_of
+from baselines.experiments.statistics import seed_stats
+
+NOTES = "reproduction_notes.md"  # the hand-written findings, linked when present
+
+# Each point where the paper's text and the authors' code differ that the learners see:
+# the config section, the field, the implementation's value, and what the value means.
+TEXT_VS_IMPLEMENTATION = [
+    ("fire_config", "reward_mode", "priority", "rewards per step: one by priority (`priority`) or their sum (`sum`)"),
+    ("fire_config", "invert_dug_plane", True, "dug plane of the observation fed as 1 = not dug (`true`, the code) or 1 = dug (`false`, the paper's text)"),
+    ("learner", "target_update_unit", "steps", "target network refreshed every 20 environment `steps` or `episodes`"),
+    ("learner", "target_mode", "full", "TD target: the full 4-vector Keras target (`full`) or masked TD (`masked`)"),
+    ("learner", "epsilon_schedule", "implementation", "ε schedule: 0.01 + 0.99·exp(−0.005·e) (`implementation`) or the table's numbers (`table`)"),
+    ("learner", "replay_mode", "implementation", "replay: unbounded once demonstrations are loaded (`implementation`) or a FIFO of 20,000 (`bounded`)"),
+    ("learner", "adam_formula", "keras", "Adam's ε placement: Keras's (`keras`) or torch's (`torch`)"),
+]
+
+
+def load_results(root: Path) -> dict[str, dict]:
+    folder = root / "results" if (root / "results").is_dir() else root
+    out = {}
+    for p in sorted(folder.glob("*.json")):
+        try:
+            r = json.loads(p.read_text())
+        except ValueError as e:
+            raise ValueError(f"{p}: not a result file ({e})") from None
+        if r.get("kind") in ("learner", "baseline"):
+            out[r["setting"]] = r
+    if not out:
+        raise ValueError(f"no result files in {folder} (run `ffire reproduce --out {root}` first)")
+    return out
+
+
+def _fmt(x: float) -> str:
+    return "–" if x != x else f"{x:.0f}"
+
+
+def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
+    """One paper table as Markdown; also the settings whose paper mean is outside our CI.
+
+    Columns: our mean over seeds with its 95 % CI beside the paper's mean; the spread
+    over seeds and the best seed (what the CI rests on); then the paper's own
+    "Std. Dev." / "Best Reward" statistics of the mean curve, ours beside theirs.
+    """
+    rows = ["| Algorithm | ours: mean | 95 % CI | paper | paper in CI | sd over seeds | best seed "
+            "| curve sd: ours / paper | curve best: ours / paper |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    outside = []
+    paper_curve = paper.CURVE_SD_BEST[(n, demos)]
+    entries = [("baseline", "Baseline", results.get(f"baseline_N{n}"), paper.BASELINE[n])]
+    entries += [(algo, label, results.get(f"N{n}_d{demos}_{algo}"), paper.MEANS[(n, demos)][algo])
+                for algo, label in paper.LABELS.items()]
+    for key, label, r, p in entries:
+        sd_p, best_p = paper_curve[key]
+        if r is None:
+            rows.append(f"| {label} | not run | | {p} | | | | – / {sd_p} | – / {best_p} |")
+            continue
+        s = seed_stats(r["final_mean"])
+        inside = s["ci_low"] <= p <= s["ci_high"]
+        if not inside and key != "baseline":
+            outside.append(r["setting"])
+        mean = f"{s['mean']:.1f}" if key == "baseline" else f"{s['mean']:.0f}"
+        rows.append(f"| {label} | {mean} | [{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | "
+                    f"{'yes' if inside else '**no**'} | {_fmt(s['sd'])} | {s['best']:.0f} | "
+                    f"{_fmt(r.get('curve_sd', float('nan')))} / {sd_p} | "
+                    f"{_fmt(r.get('curve_best', float('nan')))} / {best_p} |")
+    return "\n".join(rows), outside
+
+
+def headline_claims(results: dict) -> list[str]:
+    """The paper's three headline claims, each checked on our numbers (or 'not run')."""
+    def mean(name):
+        r = results.get(name)
+        return seed_stats(r["final_mean"]) if r else None
+
+    lines = []
+    for n in (10, 14):
+        ds, base = mean(f"N{n}_d1000_dueling-sarsa"), mean(f"baseline_N{n}")
+        if ds and base:
+            verdict = "holds" if ds["ci_low"] > base["mean"] else (
+                "holds on the mean only" if ds["mean"] > base["mean"] else "does **not** hold")
+            lines.append(f"- Dueling-SARSA with 1000 demonstrations beats the baseline on {n}×{n}: "
+                         f"{ds['mean']:.0f} [{ds['ci_low']:.0f}, {ds['ci_high']:.0f}] vs "
+                         f"{base['mean']:.0f} — {verdict}.")
+        else:
+            lines.append(f"- Dueling-SARSA with 1000 demonstrations vs baseline on {n}×{n}: not run.")
+    for n in (10, 14):
+        pairs = [("sarsa", "q"), ("dueling-sarsa", "dueling-q")]
+        got = [(on, off, mean(f"N{n}_d1000_{on}"), mean(f"N{n}_d1000_{off}")) for on, off in pairs]
+        if all(a and b for *_, a, b in got):
+            parts = [f"{paper.LABELS[on]} {a['mean']:.0f} vs {paper.LABELS[off]} {b['mean']:.0f}"
+                     for on, off, a, b in got]
+            ok = all(a["mean"] > b["mean"] for *_, a, b in got)
+            lines.append(f"- With 1000 demonstrations the on-policy learners beat the off-policy "
+                         f"ones on {n}×{n}: {'; '.join(parts)} — {'holds' if ok else 'does **not** hold'}.")
+        else:
+            lines.append(f"- On- vs off-policy with 1000 demonstrations on {n}×{n}: not run.")
+    zero = [(a, mean(f"N14_d0_{a}")) for a in paper.LABELS]
+    if all(s for _, s in zero):
+        ok = all(s["mean"] < 0 for _, s in zero)
+        parts = ", ".join(f"{paper.LABELS[a]} {s['mean']:.0f}" for a, s in zero)
+        lines.append(f"- Without demonstrations every learner is negative on 14×14: {parts} — "
+                     f"{'holds' if ok else 'does **not** hold'}.")
+    else:
+        lines.append("- Without demonstrations on 14×14: not run.")
+    return lines
+
+
+def curve_summary(results: dict) -> list[str]:
+    """Per learner setting: where the mean curve peaks and how far it falls after.
+
+    A mean over the last 2500 episodes hides whether a learner is still improving,
+    stable, or decaying from an earlier peak, which the investigation needs to know.
+    Uses the stored block means (``curve_block`` episodes each), averaged over seeds.
+    """
+    rows = ["| setting | peak of the mean curve | at episode | last 2500 episodes | "
+            "fall from the peak | seeds below 0 at the end |", "|---|---|---|---|---|---|"]
+    for name, r in sorted(results.items()):
+        if r["kind"] != "learner":
+            continue
+        c = np.asarray(r["curve"], dtype=np.float64).mean(0)
+        k = int(np.argmax(c))
+        final = float(np.mean(r["final_mean"]))
+        below = sum(m < 0 for m in r["final_mean"])
+        rows.append(f"| `{name}` | {c[k]:.0f} | {(k + 1) * r['curve_block']} | {final:.0f} | "
+                    f"{c[k] - final:.0f} | {below} of {len(r['final_mean'])} |")
+    return rows if len(rows) > 2 else ["No learner setting has run yet."]
+
+
+def _values_used(learners: list[dict], section: str, key: str) -> list[str]:
+    """The distinct values (as JSON) the learner settings used for one option."""
+    return sorted({json.dumps(r[section].get(key)) for r in learners})
+
+
+def options_used(results: dict) -> list[str]:
+    """One line per point where text and implementation differ: the value(s) used."""
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    if not learners:
+        return ["No learner setting has run yet."]
+    lines = ["| option | value used | the implementation's | meaning |", "|---|---|---|---|"]
+    for section, key, impl, meaning in TEXT_VS_IMPLEMENTATION:
+        used = _values_used(learners, section, key)
+        mark = "" if used == [json.dumps(impl)] else " **(differs)**"
+        lines.append(f"| `{key}` | {', '.join(f'`{u}`' for u in used)}{mark} | `{json.dumps(impl)}` | {meaning} |")
+    lines += ["", "Every run generates its own demonstrations from its seed."]
+    return lines
+
+
+def reproduce_command(results: dict) -> str:
+    """The ``ffire reproduce`` options that give the options these results used."""
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    if not learners:
+        return ""
+    fire = learners[0]["fire_config"]
+    preset, _ = preset_of(fire)
+    flags = [] if preset == "implementation" else [f" --preset {preset}"]
+    for section, key, impl, _ in TEXT_VS_IMPLEMENTATION:
+        used = _values_used(learners, section, key)
+        if key == "invert_dug_plane" or len(used) != 1:
+            continue
+        if used != [json.dumps(impl)]:
+            flags.append(f" --set {key}={used[0]}")
+    return "".join(flags)
+
+
+def protocol_complete(results: dict) -> bool:
+    """Every cell of the paper's tables ran its protocol: 10 seeds x 10,000 episodes,
+    judged on the last 2500."""
+    for n, d, a in paper.cells():
+        r = results.get(f"N{n}_d{d}_{a}")
+        if r is None or (len(r["final_mean"]), r["episodes"], r["last"]) != (
+                paper.SEEDS, paper.EPISODES, paper.LAST):
+            return False
+    return True
+
+
+def cost_lines(results: dict, grid_file: Path) -> list[str]:
+    """The measured cost: training wall time and process time over the settings, and the
+    wall time the ``ffire reproduce`` invocations recorded."""
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    wall = sum(r.get("wall_s", 0.0) for r in learners)
+    # a setting run with --workers k kept k processes busy for its wall time
+    process_s = sum(r.get("wall_s", 0.0) * r.get("workers", 1) for r in learners)
+    k = len(learners)
+    what = (f"the whole grid ({k} settings)" if protocol_complete(results)
+            else f"the {k} setting{'s' * (k != 1)} run")
+    lines = [f"Training {what}: {process_s / 3600:.2f} process-hours; wall time summed over "
+             f"the settings {wall / 3600:.2f} h (a setting trains its seeds stacked in one "
+             f"process of one thread, or split over `--workers` processes; `ffire reproduce` "
+             f"runs `--jobs` settings at once)."]
+    split = sorted(r["setting"] for r in learners if r.get("workers", 1) > 1)
+    if split:
+        lines.append("Settings split over more than one process: "
+                     + ", ".join(f"`{s}`" for s in split) + ".")
+    if grid_file.exists():
+        g = json.loads(grid_file.read_text())
+        if g.get("wall_s_sessions"):
+            lines.append(f"Wall time recorded in `grid.json` by the `ffire reproduce` "
+                         f"invocations: {sum(g['wall_s_sessions']) / 3600:.2f} h over "
+                         f"{len(g['wall_s_sessions'])} invocation(s).")
+    return lines
+
+
+def _copy_results(results: dict, root: Path, copy_dir: Path) -> None:
+    """The compact results (and grid.json, so that the wall times outlive the run
+    folder) into ``copy_dir``, unless they are already there."""
+    src_dir = root / "results" if (root / "results").is_dir() else root
+    if copy_dir.resolve() == src_dir.resolve():
+        return
+    copy_dir.mkdir(exist_ok=True)
+    for name in results:
+        shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
+    if (root / "grid.json").exists():
+        shutil.copy2(root / "grid.json", copy_dir / "grid.json")
+
+
+def write_report(root: Path, docs: Path) -> Path:
+    """Write ``docs/reproduction.md`` and ``docs/figures/fig4.png`` from the results in
+    ``root`` (named in the report as given)."""
+    root, docs = Path(root), Path(docs)
+    results = load_results(root)
+    docs.mkdir(parents=True, exist_ok=True)
+    _copy_results(results, root, docs / "results")
+    fig4(results, docs / "figures" / "fig4.png")
+    lines = _header(results, root) + ["## Options", "", *options_used(results), "",
+                                      "## Headline claims", "", *headline_claims(results), ""]
+    lines += _tables(results)
+    lines += ["## Fig. 4", "",
+              "Mean ± sd over seeds of 50-episode means, smoothed over 100 episodes; the dashed "
+              "line is the baseline. ![Fig. 4](figures/fig4.png)", ""]
+    any_r = next(iter(results.values()))
+    lines += ["## Learning curves in numbers", "",
+              "The mean curve over seeds in blocks of "
+              f"{any_r['curve_block']} episodes: its highest block, where it is, and how far "
+              "the last-2500 mean lies below it (a large fall means a learner that decays "
+              "late, so its table entry depends on when the run stops).", "",
+              *curve_summary(results), ""]
+    lines += _outside(results, docs)
+    lines += ["", "## Cost", "", *cost_lines(results, root / "grid.json")]
+    out = docs / "reproduction.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def _header(results: dict, root: Path) -> list[str]:
+    any_r = next(iter(results.values()))
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    seeds = sorted({len(r["final_mean"]) for r in learners}) or [len(any_r["final_mean"])]
+    episodes = sorted({r["episodes"] for r in results.values()})
+    scope = ("the whole grid of the paper's protocol" if protocol_complete(results) else
+             f"{len(learners)} of the {len(paper.cells())} settings of the paper's tables")
+    return [
+        "# Reproduction of Hammond et al.: Tables II–VII and Fig. 4",
+        "",
+        f"Generated by `ffire report {root}` from {scope} ({len(learners)} learner "
+        f"settings; seeds per setting {seeds}; episodes per run {episodes}; each number is "
+        f"a seed's mean return over its last {any_r['last']} episodes, then mean / sd / "
+        f"best / 95 % Student-t CI over seeds). Rerun with `ffire reproduce --out "
+        f"DIR{reproduce_command(results)}`, then `ffire report DIR`.",
+        "",
+    ]
+
+
+def _tables(results: dict) -> list[str]:
+    lines = ["## How to read the tables", "",
+             "Each table: our mean over seeds (each seed's mean of its last episodes) with "
+             "its 95 % Student-t interval beside the paper's mean; the spread over seeds "
+             "and the best seed; then the statistics the paper prints beside its means, "
+             "ours computed its way: the mean over seeds of each of the last episodes is a "
+             "curve, and the paper's \"Std. Dev.\" and \"Best Reward\" are that curve's "
+             "standard deviation and maximum (the only reading that fits its baseline rows: "
+             "80 and 1387 on 10×10).", ""]
+    for (n, demos), num in paper.TABLE_NUMBERS.items():
+        md, _ = table(results, n, demos)
+        lines += [f"## Table {num}: {n}×{n}, {demos} demonstration episodes", "", md, ""]
+    return lines
+
+
+def _outside(results: dict, docs: Path) -> list[str]:
+    outside = [s for (n, d) in paper.TABLE_NUMBERS for s in table(results, n, d)[1]]
+    lines = ["## Where the paper's mean falls outside our 95 % interval", ""]
+    if outside:
+        lines.append("Settings: " + ", ".join(f"`{s}`" for s in outside) + ".")
+    else:
+        lines.append("None of the settings run.")
+    if (docs / NOTES).exists():
+        lines += ["", f"The findings behind each are in [{NOTES}]({NOTES})."]
+    return lines

@@ -1,0 +1,194 @@
+"""One value-based learner for R stacked runs: target rule x head.
+
+The paper's four algorithms are four configurations of this one code path:
+
+=============== ============ ========
+algorithm        target rule  head
+=============== ============ ========
+``q``            ``q``        plain
+``sarsa``        ``sarsa``    plain
+``dueling-q``    ``q``        dueling
+``dueling-sarsa`` ``sarsa``   dueling
+=============== ============ ========
+
+Targets (computed by the *target* network, a copy of the online network refreshed
+every ``target_update`` environment steps):
+
+* Q-learning: y = r + γ · max_a' Q_target(s', a');
+* SARSA:      y = r + γ · Q_target(s', a') with a' the action actually taken next;
+* terminal transitions: y = r.
+
+Loss (``target_mode``):
+
+* ``"full"`` (default, the implementation): the regression target is the 4-vector
+  Q_target(s, ·) with the taken action's entry replaced by y, and the loss is Keras's
+  MSE, the mean over the batch *and the 4 outputs* of (Q(s, ·) − target)². So the
+  non-taken actions are pulled toward the target network's values, and the gradient
+  w.r.t. each output is 2 (Q − target) / (4 · batch).
+* ``"masked"`` (the textbook TD loss): mean over the batch of (Q(s, a) − y)²; only the
+  taken action's output gets a gradient, 2 (Q(s, a) − y) / batch (4x the per-entry scale
+  of ``"full"``; note the clip at 1 and Adam's scale invariance make this mostly moot).
+
+Optimiser: Adam (lr 0.005, β = (0.9, 0.999), ε = 1e-7), each gradient entry clipped to
+[−1, 1] first (Keras ``clipvalue=1``), one fused pass over the stack
+(:mod:`baselines.learning.adam`).
+
+Exploration: ε-greedy, ε = ε_min + (ε_max − ε_min)·exp(−decay·episode), updated after
+each episode. ``epsilon_schedule="implementation"`` (default): ε_min = 0.01,
+ε_max = 1, decay = 0.005 (the authors' code). ``"table"``: the numbers Table I prints
+(decay 0.01, minimum 0.005, maximum 1) in the same formula, which reaches its floor
+about twice as fast (ε(100) = 0.371 instead of 0.610). The authors' loop applied ε(e)
+from episode e + 1 on, so their episode e ≥ 1 ran with ε(e − 1); here episode e runs
+with ε(e), a one-episode shift.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from baselines.learning.adam import StackedAdam
+from baselines.learning.config import LearnerConfig
+from baselines.learning.networks import StackedMLP
+from baselines.learning.replay import Batch
+from ffire_marl.core import N_ACTIONS
+from ffire_marl.rng import derive_seed
+
+
+class StackedLearner:
+    """Online + target networks, Adam and the TD targets for R stacked runs."""
+
+    def __init__(self, config: LearnerConfig, n_runs: int, n_inputs: int,
+                 init_seeds: list | None = None, params: torch.Tensor | None = None):
+        self.config = config
+        self.n_runs, self.n_inputs = n_runs, n_inputs
+        self.net = StackedMLP(n_runs, n_inputs, hidden=config.hidden, n_actions=N_ACTIONS,
+                              dueling=config.head == "dueling")
+        if params is None:
+            if init_seeds is None:
+                init_seeds = list(range(n_runs))
+            gens = [torch.Generator().manual_seed(derive_seed(s, bits=63)) for s in init_seeds]
+            params = self.net.init_glorot(gens)
+        self.online = params.contiguous().clone()
+        self.target = self.online.clone()
+        self.grad = torch.zeros_like(self.online)
+        self.adam = StackedAdam(self.online, config.lr, config.adam_beta1, config.adam_beta2,
+                                config.adam_eps, config.clip_value, config.adam_formula)
+        self.target_refreshes = np.zeros(n_runs, np.int64)
+
+    # -- acting ----------------------------------------------------------------------------
+    def greedy(self, x: torch.Tensor) -> np.ndarray:
+        """Greedy actions ``(R, B)`` for float inputs ``(R, B, in)`` (first max on ties)."""
+        return self.net.q_values(self.online, x).argmax(dim=2).numpy()
+
+    # -- learning --------------------------------------------------------------------------
+    def td_targets(self, batch: Batch,
+                   target: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(y (R, m), Q_target(s, ·) (R, m, A) or None) for a gathered batch; ``target``:
+        the target parameters of the batch's runs (default: all of them)."""
+        cfg = self.config
+        m = batch.size
+        target = self.target if target is None else target
+        if cfg.target_mode == "full":
+            qt = self.net.q_values(target, batch.x)  # s and s' in one pass
+            qt_s, qt_s2 = qt[:, :m], qt[:, m:]
+        else:
+            qt_s, qt_s2 = None, self.net.q_values(target, batch.s2)
+        if cfg.target_rule == "q":
+            boot = qt_s2.amax(dim=2)
+        else:
+            boot = qt_s2.gather(2, batch.a2.unsqueeze(2)).squeeze(2)
+        y = torch.addcmul(batch.r, batch.nd, boot, value=cfg.gamma)  # nd = 1 - done
+        return y, qt_s
+
+    def loss_grad_q(self, q: torch.Tensor, y: torch.Tensor, qt_s: torch.Tensor | None,
+                    a: torch.Tensor) -> torch.Tensor:
+        """dLoss/dQ (R, m, A) for online Q-values ``q`` and targets (see the module doc)."""
+        m, A = q.shape[1], q.shape[2]
+        ai = a.unsqueeze(2)
+        if self.config.target_mode == "full":
+            full = qt_s.clone()
+            full.scatter_(2, ai, y.unsqueeze(2))
+            return (q - full).mul_(2.0 / (m * A))
+        diff = (q.gather(2, ai).squeeze(2) - y).mul_(2.0 / m)
+        return torch.zeros_like(q).scatter_(2, ai, diff.unsqueeze(2))
+
+    def update(self, batch: Batch, mask: np.ndarray) -> None:
+        """One minibatch step for the runs in ``mask`` (other runs are left untouched).
+
+        The gradient is computed only over :func:`run_segments` of the stack, so runs
+        that have finished (or not started) training cost nothing: at the end of a
+        setting a few slow seeds otherwise pay for all R. Each segment is a *view* of
+        the stacked tensors, and a batched product over a view of two or more runs
+        rounds exactly as over the whole stack (``tests/test_learner.py`` checks this
+        bit for bit), so the results are those of the full computation.
+        """
+        for lo, hi in run_segments(mask):
+            rows = slice(lo, hi)
+            online, part = self.online[rows], batch.rows(lo, hi)
+            y, qt_s = self.td_targets(part, self.target[rows])
+            q, cache = self.net.forward(online, part.s)
+            gq = self.loss_grad_q(q, y, qt_s, part.a)
+            self.net.backward(online, cache, gq, out=self.grad[rows])
+        self.adam.step(self.grad, mask)
+
+    def refresh_target(self, mask: np.ndarray | None = None) -> None:
+        """Copy the online weights of the runs in ``mask`` (all when None) to the target."""
+        if mask is None or mask.all():
+            self.target.copy_(self.online)
+            self.target_refreshes += 1
+        elif mask.any():
+            idx = torch.from_numpy(np.flatnonzero(mask))
+            self.target[idx] = self.online[idx]
+            self.target_refreshes[mask] += 1
+
+    # -- state -----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return dict(online=self.online.clone(), target=self.target.clone(),
+                    adam=self.adam.state_dict(), target_refreshes=self.target_refreshes.copy())
+
+    def load_state_dict(self, d: dict) -> None:
+        self.online.copy_(d["online"])
+        self.target.copy_(d["target"])
+        self.adam.load_state_dict(d["adam"])
+        self.target_refreshes[:] = np.asarray(d["target_refreshes"])
+
+
+# one more torch call sequence costs about as much as two more runs in a call (measured
+# with benchmarks/train_speed.py): beyond that, a split is not worth it
+_SEGMENT_COST_IN_RUNS = 2
+
+
+def run_segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous ranges ``[lo, hi)`` of runs that cover every run in ``mask``.
+
+    Each range holds at least two runs: torch computes a batch of one with other
+    kernels for the dueling head, which round differently (a range of two or more rounds
+    as the whole stack does). Ranges cost a fixed overhead each, so the whole stack is
+    returned when the split would not be cheaper.
+    """
+    mask = np.asarray(mask, np.bool_)
+    R = len(mask)
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return []
+    if len(idx) == R or R <= 2:
+        return [(0, R)]
+    runs_of_active: list[list[int]] = []
+    for i in map(int, idx):
+        if runs_of_active and i == runs_of_active[-1][1]:
+            runs_of_active[-1][1] = i + 1
+        else:
+            runs_of_active.append([i, i + 1])
+    segments: list[list[int]] = []
+    for lo, hi in runs_of_active:
+        if hi - lo == 1:  # widen a lone run by a neighbour (its rows are computed, unused)
+            lo, hi = (lo, hi + 1) if hi < R else (lo - 1, hi)
+        if segments and lo - segments[-1][1] <= _SEGMENT_COST_IN_RUNS:  # bridging is cheaper
+            segments[-1][1] = max(segments[-1][1], hi)
+        else:
+            segments.append([lo, hi])
+    cost = sum(hi - lo for lo, hi in segments) + _SEGMENT_COST_IN_RUNS * (len(segments) - 1)
+    if cost >= R:
+        return [(0, R)]
+    return [(lo, hi) for lo, hi in segments]

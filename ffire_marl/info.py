@@ -1,0 +1,53 @@
+"""The ``info`` of every adapter, built in one place from a core.
+
+Per bulldozer: ``action_mask`` (int8 (4,): the moves that stay on the grid and do not
+enter fire), ``contained`` (the containment reward has been paid), ``n_burning``
+(burning cells after the step), ``undamaged_fraction`` (p) and ``died`` (it entered
+fire on this step). :func:`batch_info` gives them as arrays over the whole batch,
+:func:`bulldozer_info` one bulldozer's as Python scalars, and :func:`vector_info` the
+Gymnasium vector env's arrays with their ``_key`` masks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ffire_marl.core import FireCore
+
+INFO_KEYS = ("action_mask", "contained", "n_burning", "undamaged_fraction", "died")
+
+
+def batch_info(core: FireCore, died: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Fresh arrays: ``action_mask`` (B, k, 4), ``died`` (B, k) (all False when None)
+    and per env (B,) ``contained``, ``n_burning``, ``undamaged_fraction``."""
+    return {
+        "action_mask": core.action_masks(),
+        "contained": core.contained.copy(),
+        "n_burning": core.n_burning.copy(),
+        "undamaged_fraction": core.undamaged_fraction,
+        "died": np.zeros(core.alive.shape, np.bool_) if died is None else died.copy(),
+    }
+
+
+def bulldozer_info(batch: dict[str, np.ndarray], b: int, k: int) -> dict:
+    """Bulldozer k of env b: the mask as an array view, the rest as Python scalars."""
+    return {
+        "action_mask": batch["action_mask"][b, k],
+        "contained": bool(batch["contained"][b]),
+        "n_burning": int(batch["n_burning"][b]),
+        "undamaged_fraction": float(batch["undamaged_fraction"][b]),
+        "died": bool(batch["died"][b, k]),
+    }
+
+
+def vector_info(batch: dict[str, np.ndarray], mask: np.ndarray | None = None) -> dict:
+    """Bulldozer 0 of every env, each key with its Gymnasium ``_key`` mask (all True
+    when ``mask`` is None)."""
+    B = len(batch["contained"])
+    m = np.ones(B, np.bool_) if mask is None else mask.copy()
+    out = {}
+    for key in INFO_KEYS:
+        v = batch[key]
+        out[key] = v[:, 0] if key in ("action_mask", "died") else v
+        out["_" + key] = m
+    return out
