@@ -109,3 +109,18 @@ def test_plot_writes_the_learning_curve_and_its_statistics(tmp_path, capsys):
     # the interval is Student-t with 2 degrees of freedom (4.303), not the normal 1.96
     half = 4.302653 * np.std(per_seed, ddof=1) / np.sqrt(3)
     assert f"[{np.mean(per_seed) - half:.1f}, {np.mean(per_seed) + half:.1f}]" in text
+
+
+def test_a_missing_baselines_extra_is_named(monkeypatch, capsys):
+    import importlib
+
+    real = importlib.import_module
+
+    def without_torch(name, *args):
+        if name == "baselines.cli.train":
+            raise ModuleNotFoundError("No module named 'torch'", name="torch")
+        return real(name, *args)
+
+    monkeypatch.setattr(importlib, "import_module", without_torch)
+    assert cli.main(["train", "--algo", "q", "--out", "x"]) == 2
+    assert "pip install 'ffire_marl[baselines]'" in capsys.readouterr().err

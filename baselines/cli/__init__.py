@@ -24,6 +24,24 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# what the `baselines` extra installs: without it the commands cannot run
+EXTRA_MODULES = ("torch", "scipy", "matplotlib", "PIL", "tqdm")
+
+
+class MissingExtra(Exception):
+    pass
+
+
+def _command(module_name: str):
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as e:
+        if e.name in EXTRA_MODULES:
+            raise MissingExtra(f"ffire needs {e.name}, which the 'baselines' extra installs: "
+                               f"pip install 'ffire_marl[baselines]'") from None
+        raise
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ffire", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -31,19 +49,23 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
         # argument definitions live with the command; import lazily
-        importlib.import_module(module).add_arguments(p)
+        _command(module).add_arguments(p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    # Fast path: only import the module of the command that runs.
-    if argv and argv[0] in COMMANDS:
-        module_name, help_text = COMMANDS[argv[0]]
-        module = importlib.import_module(module_name)
-        parser = argparse.ArgumentParser(prog=f"ffire {argv[0]}", description=help_text)
-        module.add_arguments(parser)
-        args = parser.parse_args(argv[1:])
-        return int(module.main(args) or 0)
-    args = build_parser().parse_args(argv)
-    return int(importlib.import_module(args._module).main(args) or 0)
+    try:
+        # only the module of the command that runs is imported
+        if argv and argv[0] in COMMANDS:
+            module_name, help_text = COMMANDS[argv[0]]
+            module = _command(module_name)
+            parser = argparse.ArgumentParser(prog=f"ffire {argv[0]}", description=help_text)
+            module.add_arguments(parser)
+            args = parser.parse_args(argv[1:])
+            return int(module.main(args) or 0)
+        args = build_parser().parse_args(argv)
+        return int(_command(args._module).main(args) or 0)
+    except MissingExtra as e:
+        print(f"ffire: error: {e}", file=sys.stderr)
+        return 2
