@@ -2,10 +2,11 @@
 
 ``FireConfig()`` is the **paper** preset: the simulator with the numbers of the
 authors' implementation and the observation as the paper describes it (plane 2:
-1 = dug). The **implementation** preset differs in one field: plane 2 as the authors'
-code fed it (1 = *not* dug), which is what produced the paper's tables. Both score a
-step with the implementation's one reward by priority; the paper's text's summed
-rewards are ``reward_mode="sum"``. ``docs/environment.md`` lists every rule and every
+1 = dug). The **implementation** preset draws the observation as the authors' code did,
+which is what produced the paper's tables: plane 2 as 1 = *not* dug, and a bulldozer
+that tried to leave the grid missing from it until its next move. Both score a step
+with the implementation's one reward by priority; the paper's text's summed rewards
+are ``reward_mode="sum"``. ``docs/environment.md`` lists every rule and every
 point where the text and the implementation differ.
 """
 
@@ -81,6 +82,10 @@ class FireConfig:
     invert_dug_plane: bool = False
     """Observation plane 2 as the implementation fed it, 1 = *not* dug (the
     implementation preset); False = 1 = dug, as the paper describes it (the default)."""
+    hide_after_offgrid_move: bool = False
+    """True: a bulldozer that tried to move off the grid is missing from every observation
+    until its next move onto the grid, as the authors' code drew it (a bug there);
+    False: always observed."""
     contained_reward: float = 1000.0
     """Paid the first time the fire is found contained (once per episode)."""
     death_reward: float = -1000.0
@@ -189,13 +194,14 @@ class FireConfig:
             raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {self.reward_mode!r}")
         if self.reward_sharing not in REWARD_SHARINGS:
             raise ValueError(f"reward_sharing must be one of {REWARD_SHARINGS}, got {self.reward_sharing!r}")
-        if not isinstance(self.invert_dug_plane, bool):
-            raise ValueError(f"invert_dug_plane must be a bool, got {self.invert_dug_plane!r}")
+        for name in ("invert_dug_plane", "hide_after_offgrid_move"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"invert_dug_plane": False},
-    "implementation": {"invert_dug_plane": True},
+    "paper": {"invert_dug_plane": False, "hide_after_offgrid_move": False},
+    "implementation": {"invert_dug_plane": True, "hide_after_offgrid_move": True},
 }
 """The fields each named preset sets; every other field keeps its default."""
 
@@ -210,4 +216,4 @@ def preset(name: str, **changes: Any) -> FireConfig:
 PAPER = preset("paper")
 """The paper preset on 10 x 10, ``FireConfig()`` (``PAPER.replace(grid_size=14)`` for 14 x 14)."""
 IMPLEMENTATION = preset("implementation")
-"""The implementation preset on 10 x 10: the dug plane as the authors' code fed it."""
+"""The implementation preset on 10 x 10: the observation as the authors' code drew it."""

@@ -42,7 +42,7 @@ class StepResult:
     newly_contained: np.ndarray  # (B,) bool: containment reward paid on this step
 
 
-STATE_KEYS = ("cell", "temperature", "fuel", "pos", "alive", "n_burning", "n_grass",
+STATE_KEYS = ("cell", "temperature", "fuel", "pos", "alive", "hidden", "n_burning", "n_grass",
               "contained", "escaped", "done", "steps", "rng_state")
 """The arrays that are a core's whole state (:meth:`FireCore.state_dict`)."""
 
@@ -67,6 +67,7 @@ def _rules(config: FireConfig) -> Rules:
         r_contained=float(config.contained_reward), r_death=float(config.death_reward),
         r_burnout=float(config.burnout_reward), r_step=float(config.step_reward),
         invert_dug=bool(config.invert_dug_plane),
+        hide_offgrid=bool(config.hide_after_offgrid_move),
     )
 
 
@@ -76,7 +77,8 @@ class FireCore:
     Public state (read it, do not write it outside ``reset``/``step``):
     ``cell`` (B, N, N) int8 codes (``GRASS``, ``BURNING``, ``BURNT``, ``DUG``),
     ``temperature`` and ``fuel`` (B, N, N) float64, ``pos`` (B, k, 2) int64 (x, y),
-    ``alive`` (B, k) bool, ``n_burning``, ``n_grass``, ``steps`` (B,) int64,
+    ``alive`` and ``hidden`` (B, k) bool (``hidden``: out of the observations, see
+    ``FireConfig.hide_after_offgrid_move``), ``n_burning``, ``n_grass``, ``steps`` (B,) int64,
     ``contained`` (containment reward paid), ``escaped`` (a border cell has burned, so
     the fire can never be contained) and ``done`` (B,) bool.
     """
@@ -95,6 +97,7 @@ class FireCore:
         self.fuel = np.zeros((B, N, N), np.float64)
         self.pos = np.zeros((B, K, 2), np.int64)
         self.alive = np.zeros((B, K), np.bool_)
+        self.hidden = np.zeros((B, K), np.bool_)
         self.n_burning = np.zeros(B, np.int64)
         self.n_grass = np.zeros(B, np.int64)
         self.contained = np.zeros(B, np.bool_)
@@ -105,8 +108,8 @@ class FireCore:
         self.seed(seed)
         # the kernels' structs, as plain tuples of the same arrays (see rules.KERNEL)
         self._state = tuple(State(self.cell, self.temperature, self.fuel, self.pos, self.alive,
-                                  self.n_burning, self.n_grass, self.contained, self.escaped,
-                                  self.done, self.steps, self.rng_state))
+                                  self.hidden, self.n_burning, self.n_grass, self.contained,
+                                  self.escaped, self.done, self.steps, self.rng_state))
         self._result = StepResult(
             rewards=np.zeros((B, K), np.float64), terminated=np.zeros(B, np.bool_),
             truncated=np.zeros(B, np.bool_), died=np.zeros((B, K), np.bool_),
@@ -191,9 +194,11 @@ class FireCore:
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         """Restore :meth:`state_dict` output of a core with the same config and batch size.
 
-        Keys that start with ``_`` (scratch buffers some checkpoints hold) are ignored.
+        Keys that start with ``_`` (scratch buffers some checkpoints hold) are ignored;
+        a state without ``hidden`` (saved before the field existed) hides no bulldozer.
         """
         state = {k: v for k, v in state.items() if not k.startswith("_")}
+        state.setdefault("hidden", np.zeros_like(self.hidden))
         fits = set(state) == set(STATE_KEYS) and all(
             getattr(self, k).shape == np.shape(v) for k, v in state.items())
         if not fits:

@@ -96,8 +96,8 @@ from ffire_marl import forest_fire_v0
 forest_fire_v0.parallel_env(grid_size=10, n_bulldozers=1, max_cycles=None, render_mode=None,
     heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0,
     ignition_temperature=None, fuel=20.0, start_radii=(1, 2, 3), reward_mode="priority",
-    reward_sharing="team", invert_dug_plane=False, contained_reward=1000.0,
-    death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0)
+    reward_sharing="team", invert_dug_plane=False, hide_after_offgrid_move=False,
+    contained_reward=1000.0, death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0)
 # or, equivalently, with a prepared rule set (a preset, say):
 forest_fire_v0.parallel_env(config=ffire_marl.preset("implementation"), render_mode=None)
 ```
@@ -125,6 +125,9 @@ the fire model.
 ``implementation`` preset). The default, 1 = dug, is the paper's description (the
 ``paper`` preset).
 
+`hide_after_offgrid_move`: a bulldozer that tried to leave the grid is missing from the
+observations until its next move onto the grid, as the authors' code drew it.
+
 ``reset(seed=None, options=None)``: ``seed`` seeds the start-cell stream (the same seed
 gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
 ``options={"starts": {"bulldozer_0": (x, y), ...}}`` places every bulldozer exactly
@@ -133,8 +136,9 @@ gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
 ## Version History
 
 * v0: Initial release (ffire_marl 0.1.0)
-* v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets and the
-  ``ignition_temperature`` field; every default gives the same episodes bit for bit.
+* v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets, the
+  ``ignition_temperature`` and ``hide_after_offgrid_move`` fields; every default gives the
+  same episodes bit for bit.
 """
 
 from __future__ import annotations

@@ -69,8 +69,9 @@ until ``reset(options={"reset_mask": mask})``.
 ## Version History
 
 * v0: Initial release (ffire_marl 0.1.0)
-* v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets and the
-  ``ignition_temperature`` field; every default gives the same episodes bit for bit.
+* v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets, the
+  ``ignition_temperature`` and ``hide_after_offgrid_move`` fields; every default gives the
+  same episodes bit for bit.
 """
 
 from __future__ import annotations

@@ -48,6 +48,7 @@ Rules = namedtuple("Rules", [
     "team",               # every bulldozer counts any death (else only its own)
     "r_contained", "r_death", "r_burnout", "r_step",
     "invert_dug",         # observation plane 2 as 1 = not dug
+    "hide_offgrid",       # a bulldozer that tried to leave the grid is not observed
 ])
 # The kernels allocate nothing, so they run without numba's reference counting
 # (``_nrt=False``): with it, every array taken out of these structs inside the loops is
@@ -56,8 +57,8 @@ Rules = namedtuple("Rules", [
 # which a single environment's step would pay for.
 KERNEL = dict(cache=True, _nrt=False)
 
-State = namedtuple("State", ["cell", "temp", "fuel", "pos", "alive", "n_burning", "n_grass",
-                             "contained", "escaped", "done", "steps", "rng"])
+State = namedtuple("State", ["cell", "temp", "fuel", "pos", "alive", "hidden", "n_burning",
+                             "n_grass", "contained", "escaped", "done", "steps", "rng"])
 Outcome = namedtuple("Outcome", ["rewards", "died", "terminated", "truncated",
                                  "newly_contained"])
 Scratch = namedtuple("Scratch", ["stamp", "gen", "queue", "ignited"])
@@ -115,6 +116,7 @@ def reset_kernel(mask, state, rules, use_starts, starts):
                 grass -= 1
             s.cell[b, y, x] = DUG
             s.alive[b, k] = True
+            s.hidden[b, k] = False
         s.n_burning[b] = 1
         s.n_grass[b] = grass
         s.contained[b] = False
@@ -127,10 +129,11 @@ def reset_kernel(mask, state, rules, use_starts, starts):
 # the phases of a step
 # --------------------------------------------------------------------------------------
 @numba.njit(inline="always", **KERNEL)
-def move_and_dig(s, actions, b):
+def move_and_dig(s, p, actions, b):
     """Phase 1: each living bulldozer moves one cell; the cell it enters becomes dug
-    unless it burns. A move off the grid leaves it where it is."""
-    cell, pos, alive = s.cell, s.pos, s.alive
+    unless it burns. A move off the grid leaves it where it is (and, with
+    ``p.hide_offgrid``, out of the observations until it next moves)."""
+    cell, pos, alive, hidden = s.cell, s.pos, s.alive, s.hidden
     N = cell.shape[1]
     for k in range(pos.shape[1]):
         if not alive[b, k]:
@@ -139,7 +142,9 @@ def move_and_dig(s, actions, b):
         x = pos[b, k, 0] + (a == 2) - (a == 3)
         y = pos[b, k, 1] + (a == 1) - (a == 0)
         if x < 0 or y < 0 or x >= N or y >= N:
+            hidden[b, k] = p.hide_offgrid
             continue
+        hidden[b, k] = False
         pos[b, k, 0] = x
         pos[b, k, 1] = y
         c = cell[b, y, x]
@@ -335,7 +340,7 @@ def step_kernel(actions, state, rules, outcome, scratch):
         if s.done[b]:
             continue
         s.steps[b] += 1
-        move_and_dig(s, actions, b)
+        move_and_dig(s, p, actions, b)
         any_death = deaths(s, out, b)
         n_burning = spread_fire(s, p, sc, b)
         contained = update_containment(s, sc, b, n_burning)
@@ -350,8 +355,9 @@ def step_kernel(actions, state, rules, outcome, scratch):
 # --------------------------------------------------------------------------------------
 @numba.njit(inline="always", **KERNEL)
 def observe_bulldozer(s, p, b, k, o):
-    """o = the planes of bulldozer k of env b: itself, burning, dug[, other bulldozers]."""
-    cell, pos, alive = s.cell, s.pos, s.alive
+    """o = the planes of bulldozer k of env b: itself, burning, dug[, other bulldozers].
+    A dead bulldozer is in no plane, nor is a hidden one (``p.hide_offgrid``)."""
+    cell, pos, alive, hidden = s.cell, s.pos, s.alive, s.hidden
     N = cell.shape[1]
     C = o.shape[0]
     dug_on = np.int8(0) if p.invert_dug else np.int8(1)
@@ -364,11 +370,11 @@ def observe_bulldozer(s, p, b, k, o):
             o[PLANE_DUG, y, x] = dug_on if c == DUG else dug_off
             if C > 3:
                 o[PLANE_OTHERS, y, x] = 0
-    if alive[b, k]:
+    if alive[b, k] and not hidden[b, k]:
         o[PLANE_SELF, pos[b, k, 1], pos[b, k, 0]] = 1
     if C > 3:
         for j in range(pos.shape[1]):
-            if j != k and alive[b, j]:
+            if j != k and alive[b, j] and not hidden[b, j]:
                 o[PLANE_OTHERS, pos[b, j, 1], pos[b, j, 0]] = 1
 
 

@@ -70,6 +70,7 @@ def test_baseline_and_train_choose_the_preset_by_name(preset, inverted, tmp_path
                      "--out", str(out), *flag]) == 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["fire_config"]["invert_dug_plane"] is inverted
+    assert cfg["fire_config"]["hide_after_offgrid_move"] is inverted
     capsys.readouterr()
     # the old flag spelling still works, and gives the implementation preset
     assert cli.main(["baseline", "--episodes", "3", "--num-envs", "3", "--no-progress",

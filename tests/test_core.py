@@ -385,13 +385,14 @@ def test_state_dict_round_trip_continues_the_same_trajectory():
 # --------------------------------------------------------------------------------------
 # presets, the ignition temperature, configs written before a field existed
 # --------------------------------------------------------------------------------------
-def test_the_two_presets_differ_only_in_the_dug_plane():
+def test_the_two_presets_differ_only_in_how_the_observation_is_drawn():
     from ffire_marl.config import IMPLEMENTATION, PAPER, PRESETS, preset
 
     assert PAPER == FireConfig() and not PAPER.invert_dug_plane
-    assert IMPLEMENTATION == FireConfig(invert_dug_plane=True)
+    assert IMPLEMENTATION == FireConfig(invert_dug_plane=True, hide_after_offgrid_move=True)
     diff = {k for k, v in PAPER.to_dict().items() if IMPLEMENTATION.to_dict()[k] != v}
-    assert diff == {"invert_dug_plane"} and set(PRESETS) == {"paper", "implementation"}
+    assert diff == {"invert_dug_plane", "hide_after_offgrid_move"}
+    assert set(PRESETS) == {"paper", "implementation"}
     assert preset("implementation", grid_size=14).grid_size == 14
     with pytest.raises(ValueError, match="unknown preset 'described'"):
         preset("described")
@@ -419,7 +420,8 @@ def test_state_dict_holds_the_state_only_and_refuses_what_does_not_fit():
     core = FireCore(FireConfig(), num_envs=2, seed=1)
     core.reset()
     state = core.state_dict()
-    assert set(state) == {"cell", "temperature", "fuel", "pos", "alive", "n_burning", "n_grass",
+    assert set(state) == {"cell", "temperature", "fuel", "pos", "alive", "hidden", "n_burning",
+                          "n_grass",
                           "contained", "escaped", "done", "steps", "rng_state"}
     other = FireCore(FireConfig(), num_envs=2, seed=2)
     other.load_state_dict(dict(state, _stamp=np.zeros(3), _gen=np.zeros(1)))  # scratch: ignored
@@ -437,3 +439,45 @@ def test_changing_the_rules_of_a_core_takes_effect_and_keeps_its_shape():
     assert core.done[0] and not core.contained[0]
     with pytest.raises(ValueError, match="cannot change"):
         core.config = core.config.replace(grid_size=14)
+
+
+def test_a_bulldozer_that_tried_to_leave_the_grid_is_hidden_until_it_moves_on():
+    cfg = FireConfig(n_bulldozers=2, hide_after_offgrid_move=True)
+    core = make_core(config=cfg, starts=((0, 0), (9, 9)))
+    core.step(np.array([[N_, S_]]))  # both push against the border
+    obs = core.observe()[0]
+    assert core.hidden[0].tolist() == [True, True] and core.alive[0].all()
+    assert obs[0, 0].sum() == 0 and obs[0, 3].sum() == 0  # neither itself nor the other
+    assert core.pos[0].tolist() == [[0, 0], [9, 9]]
+    core.step(np.array([[E_, N_]]))
+    obs = core.observe()[0]
+    assert core.hidden[0].tolist() == [False, False]
+    assert obs[0, 0, 0, 1] == 1 and obs[0, 3, 8, 9] == 1 and obs[1, 0, 8, 9] == 1
+    # by default a bulldozer that bumps the border stays in view
+    core = make_core(starts=((0, 0),))
+    core.step(np.array([[N_]]))
+    assert not core.hidden[0, 0] and core.observe()[0, 0, 0, 0, 0] == 1
+
+
+def test_the_scripted_agent_knows_where_a_hidden_bulldozer_is():
+    from baselines.agents.scripted import ClockwisePolicy
+
+    cfg = FireConfig(hide_after_offgrid_move=True)
+    core = make_core(config=cfg, starts=((0, 0),))
+    core.step(np.array([[N_]]))
+    obs = core.observe()
+    assert obs[0, 0, 0].sum() == 0
+    # (0, 0) is in the quadrant x <= m, y < m: N or E; N leaves the grid, E does not burn
+    actions = {int(ClockwisePolicy(cfg, seed)(obs, core)[0, 0]) for seed in range(40)}
+    assert actions == {N_, E_}
+    assert {int(ClockwisePolicy(cfg, s)(obs)[0, 0]) for s in range(40)} == {0}  # "dead"
+
+
+def test_a_core_state_saved_before_hidden_existed_loads():
+    core = FireCore(FireConfig(), num_envs=2, seed=1)
+    core.reset()
+    state = core.state_dict()
+    del state["hidden"]
+    other = FireCore(FireConfig(), num_envs=2, seed=2)
+    other.load_state_dict(state)
+    assert not other.hidden.any() and (other.pos == core.pos).all()

@@ -88,6 +88,11 @@ def test_epsilon_schedules():
     for e, want in [(0, 1.0), (1, 0.9900995846), (100, 0.3710400440), (1000, 0.0050451729)]:
         assert tab.epsilon(e) == pytest.approx(want, abs=1e-9)
     np.testing.assert_allclose(cfg.epsilon(np.array([0, 100])), [1.0, 0.6104653531])
+    # the authors' loop: episode e >= 1 ran with the epsilon of episode e - 1
+    lagged = LearnerConfig(epsilon_lag=1)
+    np.testing.assert_allclose(lagged.epsilon(np.array([0, 1, 101])), [1.0, 1.0, 0.6104653531])
+    with pytest.raises(ValueError, match="epsilon_lag"):
+        LearnerConfig(epsilon_lag=-1)
 
 
 def test_config_validation():

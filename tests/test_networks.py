@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -92,3 +93,28 @@ def test_views_share_memory_and_reject_bad_shapes():
     assert net.n_params == 4 * 3 + 3 + 3 * 4 + 4
     with pytest.raises(ValueError):
         net.views(torch.zeros(2, net.n_params + 1))
+
+
+@pytest.mark.parametrize("hidden", [25, 50])
+def test_the_dueling_head_draws_each_layer_as_keras_dense_does(hidden):
+    """Keras ``Dense`` layers, ``glorot_uniform`` kernels and zero biases, each with its own
+    fan-in and fan-out: the value and advantage streams (N² planes x 3 -> hidden) and their
+    outputs (hidden -> 1, hidden -> 4) are each uniform on [-l, l], l = sqrt(6 / (in + out))."""
+    from scipy import stats
+
+    D, R = 300, 40
+    net = StackedMLP(R, D, hidden=hidden, dueling=True)
+    v = net.views(net.init_glorot([torch.Generator().manual_seed(s) for s in range(R)]))
+    layers = {"value stream": (v["W1"][:, :, :hidden], D, hidden),
+              "advantage stream": (v["W1"][:, :, hidden:], D, hidden),
+              "value output": (v["Wv"], hidden, 1), "advantage output": (v["Wa"], hidden, 4)}
+    for name, (w, fan_in, fan_out) in layers.items():
+        lim = math.sqrt(6 / (fan_in + fan_out))
+        x = w.reshape(-1).double().numpy()
+        assert np.abs(x).max() <= lim, name
+        assert stats.kstest(x, stats.uniform(-lim, 2 * lim).cdf).pvalue > 1e-3, name
+    for b in ("b1", "bv", "ba"):
+        assert torch.all(v[b] == 0)
+    # the two streams are drawn independently of each other
+    a, b = v["W1"][:, :, :hidden].reshape(-1), v["W1"][:, :, hidden:].reshape(-1)
+    assert abs(float(np.corrcoef(a.numpy(), b.numpy())[0, 1])) < 0.01

@@ -248,9 +248,10 @@ def test_ray_backend_writes_the_same_results_as_local(tiny_grid, tmp_path):
 
 
 def test_grid_options_default_to_the_implementation_and_take_assignments():
-    assert grid_options() == {"fire": {"invert_dug_plane": True}, "learner": {}}
+    assert grid_options() == {"fire": {"invert_dug_plane": True, "hide_after_offgrid_move": True},
+                              "learner": {}}
     got = grid_options(["invert_dug_plane=false", "target-mode=masked", "lr=0.01"])
-    assert got == {"fire": {"invert_dug_plane": False},
+    assert got == {"fire": {"invert_dug_plane": False, "hide_after_offgrid_move": True},
                    "learner": {"target_mode": "masked", "lr": 0.01}}
     cfg = setting_config(Setting(14, 100, "sarsa"), seeds=3, episodes=7, options=got)
     assert cfg["fire_config"]["grid_size"] == 14 and not cfg["fire_config"]["invert_dug_plane"]
@@ -277,7 +278,7 @@ def test_cli_reproduce_refuses_a_bad_option_before_writing(tmp_path, capsys):
 def test_grid_with_other_options_is_refused_and_reported(tiny_grid, tmp_path):
     root, settings, _ = tiny_grid
     described = grid_options(preset="paper")
-    assert described == grid_options(["invert_dug_plane=false"])
+    assert described == grid_options(["invert_dug_plane=false", "hide_after_offgrid_move=false"])
     with pytest.raises(ValueError, match="grid run"):
         reproduce(root, settings, options=described, backend="local", progress=False, **TINY)
     other = tmp_path / "described"

@@ -23,9 +23,11 @@ grid and burning ("dangerous"), draw again from the same two, at most 12 draws i
 and take the last draw anyway. Draws are independent, so a move is dangerous-but-taken
 only when both are dangerous, or when the one dangerous move came up 12 times running.
 
-The agent acts from the public observation only: plane 0 (its own position) and plane
-1 (burning cells), plus the fire origin from the config. A bulldozer with no position
-in plane 0 (dead) gets action 0 (N); the simulator ignores it.
+The agent acts from its position and plane 1 of the observation (burning cells), plus
+the fire origin from the config. Its position is the simulator's when the policy is
+given the core (the authors' agent read it from the simulator too, which matters only
+when ``hide_after_offgrid_move`` hides it from the observation), else plane 0. A dead
+bulldozer gets action 0 (N); the simulator ignores it.
 
 Randomness: every decision consumes exactly one double from a
 ``numpy.random.Generator`` (seeded with ``seed``), whose top 12 bits are the 12 coin
@@ -105,7 +107,9 @@ class ClockwisePolicy:
         self.origin = config.fire_origin
         self.rng = np.random.default_rng(seed)
 
-    def __call__(self, obs: np.ndarray, core=None) -> np.ndarray:
+    def __call__(self, obs: np.ndarray, core=None, positions=None) -> np.ndarray:
+        """Actions (B, k) for ``obs``. The bulldozers' positions are ``positions`` =
+        (pos (B, k, 2), alive (B, k)), else the core's, else plane 0 of ``obs``."""
         obs = np.asarray(obs)
         if obs.ndim != 5:
             raise ValueError(f"obs: expected shape (B, k, C, N, N), got {obs.shape}")
@@ -113,10 +117,15 @@ class ClockwisePolicy:
         if n != self.grid_size or n2 != self.grid_size:
             raise ValueError(f"obs: expected a {self.grid_size}x{self.grid_size} grid, got {n}x{n2}")
         u = self.rng.random((Bn, K))  # one double per decision, see the module doc
-        me = obs[:, :, PLANE_SELF].reshape(Bn, K, n * n)
-        alive = me.any(axis=-1)
-        flat = me.argmax(axis=-1)
-        y, x = np.divmod(flat, n)
+        if positions is None and core is not None:
+            positions = (core.pos, core.alive)
+        if positions is None:
+            me = obs[:, :, PLANE_SELF].reshape(Bn, K, n * n)
+            alive = me.any(axis=-1)
+            y, x = np.divmod(me.argmax(axis=-1), n)
+        else:
+            pos, alive = positions
+            x, y = pos[..., 0], pos[..., 1]
         m = self.origin[0]
         pair = allowed_actions(x, y, m)                        # (B, k, 2)
         tx = x[..., None] + ACTION_DELTAS[pair, 0]

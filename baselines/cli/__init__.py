@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("baselines.cli.reproduce", "run the paper's experiment grid (resumable)"),
     "report": ("baselines.cli.report", "tables and figures of a reproduce folder, beside the paper's"),
     "plot": ("baselines.cli.plot", "the learning curve of an `ffire train` folder as a PNG"),
+    "early": ("baselines.cli.early", "early learning beside the authors' logged runs"),
 }
 
 

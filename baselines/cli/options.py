@@ -8,8 +8,8 @@ import math
 
 from ffire_marl.config import PRESETS, REWARD_MODES, REWARD_SHARINGS, FireConfig, preset
 
-FIRE_FLAGS = ("grid_size", "reward_mode", "max_cycles", "invert_dug_plane", "n_bulldozers",
-              "reward_sharing")
+FIRE_FLAGS = ("grid_size", "reward_mode", "max_cycles", "invert_dug_plane",
+              "hide_after_offgrid_move", "n_bulldozers", "reward_sharing")
 """The FireConfig fields the commands take as flags (``--grid-size`` ...)."""
 
 
@@ -39,8 +39,9 @@ def add_config_arguments(parser: argparse.ArgumentParser, *, multi_agent: bool =
     that is not given is None, so that a command can tell it from a default."""
     g = parser.add_argument_group("simulator (default: the paper preset)")
     g.add_argument("--preset", choices=tuple(PRESETS), default=preset_default,
-                   help="rule preset: 'paper' (observation plane 2 as described, 1 = dug) or "
-                        "'implementation' (plane 2 as the authors' code fed it, 1 = not dug)")
+                   help="rule preset: 'paper' (the observation as described) or "
+                        "'implementation' (as the authors' code drew it: plane 2 as 1 = not "
+                        "dug, a bulldozer hidden after a move off the grid)")
     g.add_argument("--grid-size", type=int, default=None, help="N of the N x N grid (default 10)")
     g.add_argument("--reward-mode", choices=REWARD_MODES, default=None,
                    help="'priority': one reward per step (implementation, default); "
@@ -48,8 +49,10 @@ def add_config_arguments(parser: argparse.ArgumentParser, *, multi_agent: bool =
     g.add_argument("--max-cycles", type=positive_int, default=None,
                    help="step limit, reported as truncation (default: none)")
     g.add_argument("--invert-dug-plane", action="store_true", default=None,
-                   help="observation plane 2 as the implementation fed it (1 = not dug); "
-                        "the same as --preset implementation")
+                   help="observation plane 2 as the implementation fed it (1 = not dug)")
+    g.add_argument("--hide-after-offgrid-move", action="store_true", default=None,
+                   help="a bulldozer that tried to leave the grid is missing from the "
+                        "observations until its next move, as the authors' code drew it")
     if multi_agent:
         g.add_argument("--n-bulldozers", type=positive_int, default=None,
                        help="bulldozers per environment (default 1, the paper)")

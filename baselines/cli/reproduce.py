@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--last", type=positive_int, default=2500,
                         help="episodes at the end of each run that the tables average (default 2500)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
-                        help="rule preset of every setting (default 'implementation': the dug "
-                             "plane as the authors' code fed it; 'paper': as described)")
+                        help="rule preset of every setting (default 'implementation': the "
+                             "observation as the authors' code drew it; 'paper': as described)")
     parser.add_argument("--set", dest="assignments", action="append", default=[],
                         metavar="KEY=VALUE",
                         help="change a FireConfig or LearnerConfig field for every setting "

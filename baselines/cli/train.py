@@ -32,7 +32,7 @@ from baselines.runs.folder import (CONFIG, EPISODES, TrainError, config_diff, id
 from baselines.runs.workers import train_run
 from ffire_marl.config import PRESETS, FireConfig
 
-LEARNER_FLAGS = ("target_update_unit", "target_mode", "epsilon_schedule", "replay_mode",
+LEARNER_FLAGS = ("target_update_unit", "target_mode", "epsilon_schedule", "epsilon_lag", "replay_mode",
                  "replay_capacity", "adam_formula", "lr", "gamma", "batch_size",
                  "target_update", "hidden")
 
@@ -70,6 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--epsilon-schedule", choices=tuple(EPSILON_SCHEDULES), default=None,
                    help="'implementation' (default): 0.01+0.99exp(-0.005e); "
                         "'table': 0.005+0.995exp(-0.01e)")
+    g.add_argument("--epsilon-lag", type=int_at_least(0), default=None,
+                   help="episode e runs with ε(e − LAG) (default 0; the authors' loop: 1)")
     g.add_argument("--replay-mode", choices=REPLAY_MODES, default=None,
                    help="'implementation' (default): unbounded with demos; 'bounded': FIFO")
     g.add_argument("--replay-capacity", type=positive_int, default=None, help="default 20000")

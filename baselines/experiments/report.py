@@ -22,19 +22,24 @@ import numpy as np
 
 from baselines.experiments import paper
 from baselines.experiments.figures import fig4
-from baselines.experiments.protocol import preset_of
+from baselines.experiments.protocol import DEFAULT_PRESET, preset_of
 from baselines.experiments.statistics import seed_stats
+from baselines.learning.config import LearnerConfig
+from ffire_marl.config import PRESETS, FireConfig
 
 NOTES = "reproduction_notes.md"  # the hand-written findings, linked when present
 
-# Each point where the paper's text and the authors' code differ that the learners see:
-# the config section, the field, the implementation's value, and what the value means.
+# Each option the learners see where our choice can differ from the authors' code (the
+# paper's text, or our default): the config section, the field, the code's value, and
+# what the value means.
 TEXT_VS_IMPLEMENTATION = [
     ("fire_config", "reward_mode", "priority", "rewards per step: one by priority (`priority`) or their sum (`sum`)"),
     ("fire_config", "invert_dug_plane", True, "dug plane of the observation fed as 1 = not dug (`true`, the code) or 1 = dug (`false`, the paper's text)"),
+    ("fire_config", "hide_after_offgrid_move", True, "a bulldozer that tried to leave the grid is missing from the observations until its next move (`true`, the code's drawing) or always observed (`false`)"),
     ("learner", "target_update_unit", "steps", "target network refreshed every 20 environment `steps` or `episodes`"),
     ("learner", "target_mode", "full", "TD target: the full 4-vector Keras target (`full`) or masked TD (`masked`)"),
     ("learner", "epsilon_schedule", "implementation", "ε schedule: 0.01 + 0.99·exp(−0.005·e) (`implementation`) or the table's numbers (`table`)"),
+    ("learner", "epsilon_lag", 1, "episode e runs with ε(e − lag): the code decayed ε after each episode (`1`); `0` is one episode ahead"),
     ("learner", "replay_mode", "implementation", "replay: unbounded once demonstrations are loaded (`implementation`) or a FIFO of 20,000 (`bounded`)"),
     ("learner", "adam_formula", "keras", "Adam's ε placement: Keras's (`keras`) or torch's (`torch`)"),
 ]
@@ -151,9 +156,16 @@ def curve_summary(results: dict) -> list[str]:
     return rows if len(rows) > 2 else ["No learner setting has run yet."]
 
 
+def _config(result: dict, section: str) -> dict:
+    """A result's rule or learner config as its dataclass reads it (a field the result
+    predates has its default)."""
+    cls = FireConfig if section == "fire_config" else LearnerConfig
+    return cls.from_dict(result[section]).to_dict()
+
+
 def _values_used(learners: list[dict], section: str, key: str) -> list[str]:
     """The distinct values (as JSON) the learner settings used for one option."""
-    return sorted({json.dumps(r[section].get(key)) for r in learners})
+    return sorted({json.dumps(_config(r, section)[key]) for r in learners})
 
 
 def options_used(results: dict) -> list[str]:
@@ -171,18 +183,18 @@ def options_used(results: dict) -> list[str]:
 
 
 def reproduce_command(results: dict) -> str:
-    """The ``ffire reproduce`` options that give the options these results used."""
+    """The ``ffire reproduce`` options that give the options these results used: the
+    preset they match, and ``--set`` for each listed option that differs from it."""
     learners = [r for r in results.values() if r["kind"] == "learner"]
     if not learners:
         return ""
-    fire = learners[0]["fire_config"]
-    preset, _ = preset_of(fire)
-    flags = [] if preset == "implementation" else [f" --preset {preset}"]
-    for section, key, impl, _ in TEXT_VS_IMPLEMENTATION:
+    preset, _ = preset_of(_config(learners[0], "fire_config"))
+    defaults = {"fire_config": {**FireConfig().to_dict(), **PRESETS[preset]},
+                "learner": LearnerConfig().to_dict()}
+    flags = [] if preset == DEFAULT_PRESET else [f" --preset {preset}"]
+    for section, key, _, _ in TEXT_VS_IMPLEMENTATION:
         used = _values_used(learners, section, key)
-        if key == "invert_dug_plane" or len(used) != 1:
-            continue
-        if used != [json.dumps(impl)]:
+        if len(used) == 1 and used != [json.dumps(defaults[section][key])]:
             flags.append(f" --set {key}={used[0]}")
     return "".join(flags)
 

@@ -66,6 +66,9 @@ class LearnerConfig:
     'masked': textbook TD loss on the taken action only."""
     epsilon_schedule: str = "implementation"
     """'implementation': ε = 0.01 + 0.99 exp(−0.005 e); 'table': 0.005 + 0.995 exp(−0.01 e)."""
+    epsilon_lag: int = 0
+    """Episode e runs with ε(max(e − lag, 0)); the authors' loop decayed ε after each
+    episode, so their episode e ≥ 1 ran with ε(e − 1): lag 1."""
     replay_capacity: int = 20000
     """Replay memory size (Table I)."""
     replay_mode: str = "implementation"
@@ -82,6 +85,9 @@ class LearnerConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not isinstance(self.epsilon_lag, int) or isinstance(self.epsilon_lag, bool) \
+                or self.epsilon_lag < 0:
+            raise ValueError(f"epsilon_lag must be an integer >= 0, got {self.epsilon_lag!r}")
         for name in ("hidden", "batch_size", "target_update", "replay_capacity"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -116,6 +122,6 @@ class LearnerConfig:
     def epsilon(self, episode) -> np.ndarray | float:
         """ε used during (0-based) episode ``episode`` (scalar or array)."""
         hi, lo, decay = EPSILON_SCHEDULES[self.epsilon_schedule]
-        e = np.asarray(episode, dtype=np.float64)
+        e = np.maximum(np.asarray(episode, dtype=np.float64) - self.epsilon_lag, 0.0)
         out = lo + (hi - lo) * np.exp(-decay * e)
         return float(out) if out.ndim == 0 else out
