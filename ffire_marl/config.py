@@ -1,4 +1,5 @@
-"""Every rule parameter of the simulator in one frozen dataclass, and the two presets.
+"""Every rule parameter of the simulator in one frozen dataclass, the presets and the
+scenarios.
 
 ``FireConfig()`` is the **paper** preset: the simulator with the numbers of the
 authors' implementation and the observation as the paper describes it (plane 2:
@@ -6,21 +7,47 @@ authors' implementation and the observation as the paper describes it (plane 2:
 which is what produced the paper's tables: plane 2 as 1 = *not* dug, and a bulldozer
 that tried to leave the grid missing from it until its next move. Both score a step
 with the implementation's one reward by priority; the paper's text's summed rewards
-are ``reward_mode="sum"``. ``docs/environment.md`` lists every rule and every
-point where the text and the implementation differ.
+are ``reward_mode="sum"``.
+
+Beyond the paper: wind, diagonal spread, cell kinds with their own fuel (terrain maps,
+drawn by a generator each episode or given), fires that start anywhere, houses to
+protect and extra observation planes; :data:`SCENARIOS` names sets of them.
+``docs/environment.md`` states every rule and every point where the text and the
+implementation differ.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
+
+import numpy as np
 
 RewardMode = Literal["priority", "sum"]
 RewardSharing = Literal["team", "individual"]
 
 REWARD_MODES = ("priority", "sum")
 REWARD_SHARINGS = ("team", "individual")
+TERRAINS = ("uniform", "patches", "wildland", "river", "village")
+"""Map generators, drawn afresh each episode (``uniform``: all grass, the paper)."""
+IGNITIONS = ("center", "random")
+EXTRA_PLANES = ("non_burnable", "house", "burnt", "fuel")
+"""Observation planes beyond the paper's, chosen by name (``observation_planes``)."""
+
+# cell kinds: code -> (name, burnable, traversable, fuel, ignition threshold, heat
+# potential); grass takes the config's own fuel, threshold and heat potential
+GRASS_KIND, TREES, WATER, ROCK, HOUSE = 0, 1, 2, 3, 4
+KINDS = {
+    GRASS_KIND: ("grass", True, True, None, None, None),
+    TREES: ("trees", True, True, 40.0, 4.0, 0.45),
+    WATER: ("water", False, False, 0.0, math.inf, 0.0),
+    ROCK: ("rock", False, True, 0.0, math.inf, 0.0),
+    HOUSE: ("house", True, False, 60.0, 5.0, 0.5),
+}
+KIND_NAMES = tuple(v[0] for v in KINDS.values())
 
 
 def ring_cells(radius: int) -> list[tuple[int, int]]:
@@ -50,6 +77,14 @@ def ring_cells(radius: int) -> list[tuple[int, int]]:
     return cells
 
 
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
 @dataclass(frozen=True)
 class FireConfig:
     """The simulator's rules. Frozen: build a new one with :meth:`replace`."""
@@ -59,16 +94,16 @@ class FireConfig:
     n_bulldozers: int = 1
     """k: number of bulldozers (1 is the paper's setup)."""
     heat_potential: float = 0.3
-    """Heat a burning cell gives off."""
+    """Heat a burning grass cell gives off."""
     heat_factor: float = 0.54
-    """Multiplies the heat ("wind speed"); 0.54 x 0.3 = 0.162 per neighbour per step."""
+    """Multiplies every cell's heat; 0.54 x 0.3 = 0.162 per grass neighbour per step."""
     ignition_threshold: float = 3.0
-    """A cell ignites when its temperature is strictly greater than this."""
+    """A grass cell ignites when its temperature is strictly greater than this."""
     ignition_temperature: float | None = None
-    """Temperature of the cell the fire starts in; None = ignition_threshold + 1 (the
+    """Temperature of a cell a fire starts in; None = its ignition threshold + 1 (the
     implementation). A burning cell's temperature is never read again."""
     fuel: float = 20.0
-    """Fuel of every cell; a burning cell loses 1 per step and burns out at <= 0."""
+    """Fuel of a grass cell; a burning cell loses 1 per step and burns out at <= 0."""
     start_radii: tuple[int, ...] = (1, 2, 3)
     """Radii of the midpoint-circle rings a bulldozer may start on (uniform radius, then uniform cell)."""
     max_cycles: int | None = None
@@ -83,9 +118,9 @@ class FireConfig:
     """Observation plane 2 as the implementation fed it, 1 = *not* dug (the
     implementation preset); False = 1 = dug, as the paper describes it (the default)."""
     hide_after_offgrid_move: bool = False
-    """True: a bulldozer that tried to move off the grid is missing from every observation
-    until its next move onto the grid, as the authors' code drew it (a bug there);
-    False: always observed."""
+    """True: a bulldozer whose move failed (off the grid, or into a cell it cannot enter)
+    is missing from every observation until its next move succeeds, as the authors' code
+    drew it (the implementation preset); False: always observed."""
     contained_reward: float = 1000.0
     """Paid the first time the fire is found contained (once per episode)."""
     death_reward: float = -1000.0
@@ -94,39 +129,101 @@ class FireConfig:
     """Multiplied by the undamaged fraction p when the fire has burnt out."""
     step_reward: float = -1.0
     """Paid on every other step."""
+    wind_speed: float = 0.0
+    """>= 0; a neighbour in direction θ gets heat x max(0, 1 + speed·cos(θ − direction))."""
+    wind_direction: float = 0.0
+    """Degrees the wind blows *toward*: 0 = north (row − 1), 90 = east (column + 1)."""
+    diagonal_spread: bool = False
+    """Heat also reaches the 4 diagonal neighbours, x 1/√2 (and the containment test
+    follows diagonal steps too)."""
+    terrain: str = "uniform"
+    """Map generator, drawn each episode: 'uniform' (all grass, the paper), 'patches'
+    (trees and grass), 'wildland' (patches and lakes), 'river', 'village'."""
+    terrain_map: tuple[tuple[int, ...], ...] | None = None
+    """A fixed (N, N) map of cell kinds [row][column] instead of a generator (an array
+    or a .npy path is accepted and stored as nested tuples)."""
+    ignition: str = "center"
+    """'center': the first fire at (N//2, N//2) (the paper); 'random': anywhere burnable
+    far enough from the border for the start rings."""
+    n_fires: int = 1
+    """Fires at the start; the ones after the first always start at random."""
+    house_reward: float = 0.0
+    """Added to the step's reward for each house that catches fire (a penalty: < 0)."""
+    observation_planes: tuple[str, ...] = ()
+    """Extra observation planes after the paper's, by name: 'non_burnable', 'house',
+    'burnt', 'fuel' (percent of the cell's starting fuel, 0..100)."""
 
     def __post_init__(self) -> None:
+        if self.terrain_map is not None and not isinstance(self.terrain_map, tuple):
+            object.__setattr__(self, "terrain_map", _as_map(self.terrain_map))
+        for name in ("start_radii", "observation_planes"):
+            if isinstance(getattr(self, name), (list, np.ndarray)):
+                object.__setattr__(self, name, tuple(getattr(self, name)))
         self.validate()
 
     # -- derived ---------------------------------------------------------------------
     @property
     def fire_origin(self) -> tuple[int, int]:
-        """(x, y) = (column, row) of the cell the fire starts in."""
+        """(x, y) = (column, row) of the centre, where ``ignition="center"`` starts the fire."""
         m = self.grid_size // 2
         return (m, m)
 
     @property
     def start_temperature(self) -> float:
-        """Temperature the fire's first cell starts at (see ``ignition_temperature``)."""
+        """Temperature a grass cell starts burning at (see ``ignition_temperature``)."""
         if self.ignition_temperature is None:
             return float(self.ignition_threshold) + 1.0
         return float(self.ignition_temperature)
 
     @property
     def heat_per_step(self) -> float:
-        """Heat one burning cell adds to each burnable orthogonal neighbour per step."""
+        """Heat one burning grass cell adds to each grass orthogonal neighbour per step
+        without wind."""
         return self.heat_potential * self.heat_factor
 
     @property
     def n_planes(self) -> int:
-        """Observation planes: self, burning, dug (+ other bulldozers when k > 1)."""
-        return 3 if self.n_bulldozers == 1 else 4
+        """Observation planes: self, burning, dug (+ other bulldozers when k > 1), extras."""
+        return (3 if self.n_bulldozers == 1 else 4) + len(self.observation_planes)
+
+    @property
+    def plane_names(self) -> tuple[str, ...]:
+        """The observation's planes, in order."""
+        own = ("self", "burning", "dug") + (("others",) if self.n_bulldozers > 1 else ())
+        return own + self.observation_planes
+
+    @property
+    def state_plane_names(self) -> tuple[str, ...]:
+        """The global state's planes (``state()`` of the PettingZoo env), in order."""
+        return ("bulldozers", "burning", "dug") + self.observation_planes
+
+    @staticmethod
+    def plane_high(name: str) -> int:
+        """The largest value of a plane: 1, or 100 for ``fuel`` (percent)."""
+        return 100 if name == "fuel" else 1
 
     @property
     def start_cells(self) -> list[tuple[int, int]]:
-        """Every (x, y) a bulldozer may start on, over all start radii."""
+        """Every (x, y) a bulldozer may start on around the centre, over all start radii."""
         mx, my = self.fire_origin
         return [(mx + dx, my + dy) for r in self.start_radii for dx, dy in ring_cells(r)]
+
+    @property
+    def terrain_hash(self) -> str | None:
+        """SHA-256 of the fixed map's kinds (None without one): the map in short."""
+        if self.terrain_map is None:
+            return None
+        return hashlib.sha256(np.asarray(self.terrain_map, np.int8).tobytes()).hexdigest()
+
+    def kind_table(self) -> np.ndarray:
+        """(kinds, 3) float64: fuel, ignition threshold and heat (potential x heat factor)
+        of each kind; grass has this config's own."""
+        out = np.zeros((len(KINDS), 3))
+        for code, (_, _, _, fuel, thresh, hp) in KINDS.items():
+            if code == GRASS_KIND:
+                fuel, thresh, hp = self.fuel, self.ignition_threshold, self.heat_potential
+            out[code] = (fuel, thresh, 0.0 if hp == 0.0 else hp * self.heat_factor)
+        return out
 
     def replace(self, **changes: Any) -> "FireConfig":
         return dataclasses.replace(self, **changes)
@@ -134,6 +231,9 @@ class FireConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["start_radii"] = list(self.start_radii)
+        d["observation_planes"] = list(self.observation_planes)
+        if self.terrain_map is not None:
+            d["terrain_map"] = [list(row) for row in self.terrain_map]
         return d
 
     @classmethod
@@ -144,59 +244,132 @@ class FireConfig:
         if unknown:
             raise ValueError(f"unknown FireConfig field(s): {sorted(unknown)}")
         d = dict(d)
-        if "start_radii" in d:
-            d["start_radii"] = tuple(d["start_radii"])
+        for name in ("start_radii", "observation_planes"):
+            if name in d:
+                d[name] = tuple(d[name])
         return cls(**d)
+
+    @classmethod
+    def from_scenario(cls, name: str, **overrides: Any) -> "FireConfig":
+        """The named scenario (:data:`SCENARIOS`) with ``overrides`` applied."""
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}; choose from {tuple(SCENARIOS)}")
+        return cls(**{**SCENARIOS[name], **overrides})
 
     # -- validation ------------------------------------------------------------------
     def validate(self) -> None:
         """Raise ValueError naming the first impossible field."""
+        _check_sizes(self)
+        _check_fire(self)
+        _check_choices(self)
+        _check_rings(self)
+        _check_map(self)
 
-        def is_int(v: Any) -> bool:
-            return isinstance(v, int) and not isinstance(v, bool)
 
-        if not is_int(self.grid_size) or self.grid_size < 5:
-            raise ValueError(f"grid_size must be an integer >= 5, got {self.grid_size!r}")
-        if not is_int(self.n_bulldozers) or self.n_bulldozers < 1:
-            raise ValueError(f"n_bulldozers must be an integer >= 1, got {self.n_bulldozers!r}")
-        for name in ("heat_potential", "heat_factor"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not v >= 0:
-                raise ValueError(f"{name} must be a number >= 0, got {v!r}")
-        if not isinstance(self.ignition_threshold, (int, float)) or not self.ignition_threshold >= 0:
-            raise ValueError(f"ignition_threshold must be a number >= 0, got {self.ignition_threshold!r}")
-        t = self.ignition_temperature
-        if t is not None and (not isinstance(t, (int, float)) or isinstance(t, bool)
-                              or not t > self.ignition_threshold):
-            raise ValueError(f"ignition_temperature must be None or a number above "
-                             f"ignition_threshold ({self.ignition_threshold}), got {t!r}")
-        if not isinstance(self.fuel, (int, float)) or not self.fuel > 0:
-            raise ValueError(f"fuel must be a number > 0, got {self.fuel!r}")
-        radii = tuple(self.start_radii)
-        if not radii or not all(is_int(r) for r in radii) or len(set(radii)) != len(radii):
-            raise ValueError(f"start_radii must be distinct positive integers, got {self.start_radii!r}")
-        max_radius = self.grid_size - 1 - self.grid_size // 2  # the fire sits at N//2
-        for r in radii:
-            if r < 1 or r > max_radius:
-                raise ValueError(
-                    f"start_radii: radius {r} leaves the {self.grid_size}x{self.grid_size} grid "
-                    f"(allowed 1..{max_radius})"
-                )
-        n_start = sum(len(ring_cells(r)) for r in radii)
-        if self.n_bulldozers > n_start:
+def _as_map(value: Any) -> tuple[tuple[int, ...], ...]:
+    """A map given as an array or a .npy path, as nested tuples of kind codes."""
+    if isinstance(value, str) or hasattr(value, "__fspath__"):
+        value = np.load(value, allow_pickle=False)
+    arr = np.asarray(value)
+    if arr.ndim != 2 or arr.dtype.kind not in "iu":
+        raise ValueError(f"terrain_map must be a 2-D array of integer cell kinds, got "
+                         f"{arr.dtype} {arr.shape}")
+    return tuple(tuple(int(v) for v in row) for row in arr)
+
+
+def _check_sizes(c: FireConfig) -> None:
+    if not _is_int(c.grid_size) or c.grid_size < 5:
+        raise ValueError(f"grid_size must be an integer >= 5, got {c.grid_size!r}")
+    if not _is_int(c.n_bulldozers) or c.n_bulldozers < 1:
+        raise ValueError(f"n_bulldozers must be an integer >= 1, got {c.n_bulldozers!r}")
+    if c.max_cycles is not None and (not _is_int(c.max_cycles) or c.max_cycles < 1):
+        raise ValueError(f"max_cycles must be None or an integer >= 1, got {c.max_cycles!r}")
+    if not _is_int(c.n_fires) or c.n_fires < 1:
+        raise ValueError(f"n_fires must be an integer >= 1, got {c.n_fires!r}")
+
+
+def _check_fire(c: FireConfig) -> None:
+    for name in ("heat_potential", "heat_factor", "wind_speed", "ignition_threshold"):
+        v = getattr(c, name)
+        if not _is_number(v) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    if not _is_number(c.fuel) or not math.isfinite(c.fuel) or not c.fuel > 0:
+        raise ValueError(f"fuel must be a finite number > 0, got {c.fuel!r}")
+    if not _is_number(c.wind_direction) or not math.isfinite(c.wind_direction):
+        raise ValueError(f"wind_direction must be a finite number of degrees, got {c.wind_direction!r}")
+    t = c.ignition_temperature
+    if t is not None and (not _is_number(t) or not t > c.ignition_threshold):
+        raise ValueError(f"ignition_temperature must be None or a number above "
+                         f"ignition_threshold ({c.ignition_threshold}), got {t!r}")
+    for name in ("contained_reward", "death_reward", "burnout_reward", "step_reward",
+                 "house_reward"):
+        v = getattr(c, name)
+        if not _is_number(v) or not math.isfinite(v):
+            raise ValueError(f"{name} must be a finite number, got {v!r}")
+
+
+def _check_choices(c: FireConfig) -> None:
+    for name, allowed in (("reward_mode", REWARD_MODES), ("reward_sharing", REWARD_SHARINGS),
+                          ("terrain", TERRAINS), ("ignition", IGNITIONS)):
+        if getattr(c, name) not in allowed:
+            raise ValueError(f"{name} must be one of {allowed}, got {getattr(c, name)!r}")
+    for name in ("invert_dug_plane", "hide_after_offgrid_move", "diagonal_spread"):
+        if not isinstance(getattr(c, name), bool):
+            raise ValueError(f"{name} must be a bool, got {getattr(c, name)!r}")
+    planes = c.observation_planes
+    bad = [p for p in planes if p not in EXTRA_PLANES]
+    if bad or len(set(planes)) != len(planes):
+        raise ValueError(f"observation_planes must be distinct names from {EXTRA_PLANES}, "
+                         f"got {planes!r}")
+
+
+def _check_rings(c: FireConfig) -> None:
+    radii = tuple(c.start_radii)
+    if not radii or not all(_is_int(r) for r in radii) or len(set(radii)) != len(radii):
+        raise ValueError(f"start_radii must be distinct positive integers, got {c.start_radii!r}")
+    max_radius = c.grid_size - 1 - c.grid_size // 2  # the centre is N//2
+    if c.ignition == "random":
+        max_radius = (c.grid_size - 1) // 2  # a fire at least max(radii) from the border
+    for r in radii:
+        if r < 1 or r > max_radius:
             raise ValueError(
-                f"n_bulldozers={self.n_bulldozers} is larger than the {n_start} start cells "
-                f"on the rings of radii {radii}"
-            )
-        if self.max_cycles is not None and (not is_int(self.max_cycles) or self.max_cycles < 1):
-            raise ValueError(f"max_cycles must be None or an integer >= 1, got {self.max_cycles!r}")
-        if self.reward_mode not in REWARD_MODES:
-            raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {self.reward_mode!r}")
-        if self.reward_sharing not in REWARD_SHARINGS:
-            raise ValueError(f"reward_sharing must be one of {REWARD_SHARINGS}, got {self.reward_sharing!r}")
-        for name in ("invert_dug_plane", "hide_after_offgrid_move"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+                f"start_radii: radius {r} leaves the {c.grid_size}x{c.grid_size} grid "
+                f"(allowed 1..{max_radius} with ignition={c.ignition!r})")
+    n_start = sum(len(ring_cells(r)) for r in radii)
+    if c.n_bulldozers > n_start * c.n_fires:
+        raise ValueError(f"n_bulldozers={c.n_bulldozers} is larger than the {n_start} start "
+                         f"cells on the rings of radii {radii} around each of {c.n_fires} fire(s)")
+    margin = max(radii)
+    if c.n_fires > (c.grid_size - 2 * margin) ** 2:
+        raise ValueError(f"n_fires={c.n_fires}: more fires than cells at least {margin} from "
+                         f"the border of the {c.grid_size}x{c.grid_size} grid")
+
+
+def _check_map(c: FireConfig) -> None:
+    if c.terrain_map is None:
+        return
+    arr = np.asarray(c.terrain_map)
+    N = c.grid_size
+    if arr.shape != (N, N):
+        raise ValueError(f"terrain_map must be {N}x{N} (grid_size), got shape {arr.shape}")
+    unknown = sorted(set(np.unique(arr).tolist()) - set(KINDS))
+    if unknown:
+        raise ValueError(f"terrain_map holds unknown cell kinds {unknown}; kinds are "
+                         f"{dict(zip(KINDS, KIND_NAMES))}")
+    if c.terrain != "uniform":
+        raise ValueError(f"give terrain_map or a terrain generator, not both "
+                         f"(terrain={c.terrain!r})")
+    burnable = np.isin(arr, [k for k, v in KINDS.items() if v[1]])
+    if c.ignition == "center" and not burnable[N // 2, N // 2]:
+        raise ValueError(f"terrain_map: the fire's first cell (the centre, {(N // 2, N // 2)}) "
+                         f"is {KIND_NAMES[arr[N // 2, N // 2]]}, which cannot burn")
+    margin = max(c.start_radii)
+    if c.ignition == "random" and not burnable[margin:N - margin, margin:N - margin].any():
+        raise ValueError(f"terrain_map: no burnable cell at least {margin} from the border "
+                         f"for a fire to start on")
+    if int(burnable.sum()) < c.n_fires:
+        raise ValueError(f"terrain_map holds {int(burnable.sum())} burnable cells, fewer than "
+                         f"n_fires={c.n_fires}")
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -204,6 +377,17 @@ PRESETS: dict[str, dict[str, Any]] = {
     "implementation": {"invert_dug_plane": True, "hide_after_offgrid_move": True},
 }
 """The fields each named preset sets; every other field keeps its default."""
+
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "windy": {"wind_speed": 0.8, "wind_direction": 90.0},
+    "wildland": {"terrain": "wildland", "wind_speed": 0.5, "wind_direction": 45.0,
+                 "ignition": "random", "observation_planes": ("non_burnable", "fuel")},
+    "village": {"terrain": "village", "house_reward": -200.0, "wind_speed": 0.3,
+                "wind_direction": 135.0, "observation_planes": ("non_burnable", "house")},
+}
+"""Named sets of fields for richer fires (``FireConfig.from_scenario``); ``paper`` is
+``FireConfig()``."""
 
 
 def preset(name: str, **changes: Any) -> FireConfig:

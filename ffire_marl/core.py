@@ -13,19 +13,21 @@ single environment seeded the same way, whatever the batch size.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ffire_marl.config import FireConfig, ring_cells
+from ffire_marl.config import EXTRA_PLANES, FireConfig, ring_cells
 from ffire_marl.rng import stream_state
-from ffire_marl.rules import (ACTION_DELTAS, BURNING, BURNT, DUG, GRASS, N_ACTIONS,
-                              PLANE_BURNING, PLANE_DUG, PLANE_OTHERS, PLANE_SELF, Outcome,
-                              Rules, Scratch, State, action_mask_kernel, observe_kernel,
-                              reset_kernel, step_kernel)
+from ffire_marl.rules import (ACTION_DELTAS, BEARINGS, BLOCKED, BURNING, BURNT, DIAGONAL_HEAT,
+                              DUG, GRASS, N_ACTIONS, PLANE_BURNING, PLANE_DUG, PLANE_OTHERS,
+                              PLANE_SELF, TRAVERSABLE, Outcome, Rules, Scratch, State,
+                              action_mask_kernel, observe_kernel, reset_kernel, step_kernel)
+from ffire_marl.terrain import TERRAIN_CODES, lattice_size
 
-__all__ = ["ACTION_DELTAS", "BURNING", "BURNT", "DUG", "GRASS", "N_ACTIONS", "PLANE_BURNING",
-           "PLANE_DUG", "PLANE_OTHERS", "PLANE_SELF", "FireCore", "StepResult"]
+__all__ = ["ACTION_DELTAS", "BLOCKED", "BURNING", "BURNT", "DUG", "GRASS", "N_ACTIONS",
+           "PLANE_BURNING", "PLANE_DUG", "PLANE_OTHERS", "PLANE_SELF", "FireCore", "StepResult"]
 
 # --------------------------------------------------------------------------------------
 # the batched core
@@ -40,11 +42,27 @@ class StepResult:
     truncated: np.ndarray        # (B,) bool: hit max_cycles on this step
     died: np.ndarray             # (B, K) bool: entered fire on this step
     newly_contained: np.ndarray  # (B,) bool: containment reward paid on this step
+    houses: np.ndarray           # (B,) int64: houses that caught fire on this step
 
 
-STATE_KEYS = ("cell", "temperature", "fuel", "pos", "alive", "hidden", "n_burning", "n_grass",
-              "contained", "escaped", "done", "steps", "rng_state")
+STATE_KEYS = ("cell", "kind", "temperature", "fuel", "fuel0", "threshold", "heat", "pos",
+              "alive", "hidden", "origins", "n_burning", "n_grass", "n_burnable",
+              "houses_burnt", "contained", "escaped", "done", "steps", "rng_state")
 """The arrays that are a core's whole state (:meth:`FireCore.state_dict`)."""
+_LATER_KEYS = ("kind", "fuel0", "threshold", "heat", "origins", "n_burnable", "houses_burnt",
+               "hidden")
+"""State a core of the paper's grass field can rebuild when a saved state lacks it."""
+
+
+def wind_factors(config: FireConfig) -> np.ndarray:
+    """(8,) heat multiplier per neighbour direction (rules.NEIGHBOURS): max(0, 1 + speed ·
+    cos(bearing − wind direction)), diagonals x 1/√2; exactly 1 for every orthogonal
+    direction without wind."""
+    out = np.empty(8)
+    for d, bearing in enumerate(BEARINGS):
+        f = 1.0 + config.wind_speed * math.cos(math.radians(bearing - config.wind_direction))
+        out[d] = max(0.0, f) * (DIAGONAL_HEAT if d >= 4 else 1.0)
+    return out
 
 
 def _rules(config: FireConfig) -> Rules:
@@ -56,18 +74,25 @@ def _rules(config: FireConfig) -> Rules:
     for i, ring in enumerate(rings):
         for j, (dx, dy) in enumerate(ring):
             ring_dx[i, j], ring_dy[i, j] = dx, dy
-    ox, oy = config.fire_origin
+    N = config.grid_size
+    fixed = config.terrain_map is not None
+    t = config.ignition_temperature
     return Rules(
-        heat=config.heat_per_step, threshold=float(config.ignition_threshold),
-        fuel=float(config.fuel), start_temperature=config.start_temperature,
-        origin_x=ox, origin_y=oy, ring_dx=ring_dx, ring_dy=ring_dy,
+        kinds=config.kind_table(), traversable=TRAVERSABLE, wind=wind_factors(config),
+        n_dirs=8 if config.diagonal_spread else 4,
+        start_temperature=math.nan if t is None else float(t),
+        terrain=-1 if fixed else TERRAIN_CODES[config.terrain],
+        fixed_map=np.asarray(config.terrain_map, np.int8) if fixed else np.zeros((N, N), np.int8),
+        random_ignition=config.ignition == "random", n_fires=int(config.n_fires),
+        margin=max(config.start_radii), ring_dx=ring_dx, ring_dy=ring_dy,
         ring_len=np.array([len(r) for r in rings], np.int64),
         max_cycles=0 if config.max_cycles is None else int(config.max_cycles),
         priority=config.reward_mode == "priority", team=config.reward_sharing == "team",
         r_contained=float(config.contained_reward), r_death=float(config.death_reward),
         r_burnout=float(config.burnout_reward), r_step=float(config.step_reward),
-        invert_dug=bool(config.invert_dug_plane),
+        r_house=float(config.house_reward), invert_dug=bool(config.invert_dug_plane),
         hide_offgrid=bool(config.hide_after_offgrid_move),
+        planes=np.array([EXTRA_PLANES.index(n) for n in config.observation_planes], np.int64),
     )
 
 
@@ -75,12 +100,16 @@ class FireCore:
     """B forest-fire environments with k bulldozers each, stepped together.
 
     Public state (read it, do not write it outside ``reset``/``step``):
-    ``cell`` (B, N, N) int8 codes (``GRASS``, ``BURNING``, ``BURNT``, ``DUG``),
-    ``temperature`` and ``fuel`` (B, N, N) float64, ``pos`` (B, k, 2) int64 (x, y),
+    ``cell`` (B, N, N) int8 codes (``GRASS``: can burn and does not yet, ``BURNING``,
+    ``BURNT``, ``DUG``, ``BLOCKED``: never burns), ``kind`` (B, N, N) int8 cell kinds
+    (``config.KINDS``), ``temperature``, ``fuel``, ``fuel0`` (each cell's starting fuel),
+    ``threshold`` and ``heat`` (B, N, N) float64, ``pos`` (B, k, 2) int64 (x, y),
     ``alive`` and ``hidden`` (B, k) bool (``hidden``: out of the observations, see
-    ``FireConfig.hide_after_offgrid_move``), ``n_burning``, ``n_grass``, ``steps`` (B,) int64,
-    ``contained`` (containment reward paid), ``escaped`` (a border cell has burned, so
-    the fire can never be contained) and ``done`` (B,) bool.
+    ``FireConfig.hide_after_offgrid_move``), ``origins`` (B, fires, 2) the cells the fires
+    started in, ``n_burning``, ``n_grass`` (cells that can still burn), ``n_burnable``
+    (cells that could at the start), ``houses_burnt``, ``steps`` (B,) int64, ``contained``
+    (containment reward paid), ``escaped`` (a border cell has burned, so the fire can
+    never be contained) and ``done`` (B,) bool.
     """
 
     def __init__(self, config: FireConfig, num_envs: int = 1, seed: int | None = None):
@@ -88,39 +117,44 @@ class FireCore:
             raise TypeError(f"config must be a FireConfig, got {type(config).__name__}")
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        B, N, K = int(num_envs), config.grid_size, config.n_bulldozers
-        self.num_envs, self.grid_size, self.n_bulldozers = B, N, K
-        self.config = config
-
-        self.cell = np.zeros((B, N, N), np.int8)
-        self.temperature = np.zeros((B, N, N), np.float64)
-        self.fuel = np.zeros((B, N, N), np.float64)
+        B, N, K, F = int(num_envs), config.grid_size, config.n_bulldozers, config.n_fires
+        self.num_envs, self.grid_size, self.n_bulldozers, self.n_fires = B, N, K, F
+        self._config, self._rules = config, tuple(_rules(config))
+        grid = lambda dtype: np.zeros((B, N, N), dtype)  # noqa: E731
+        self.cell, self.kind = grid(np.int8), grid(np.int8)
+        self.temperature, self.fuel, self.fuel0 = grid(np.float64), grid(np.float64), grid(np.float64)
+        self.threshold, self.heat = grid(np.float64), grid(np.float64)
         self.pos = np.zeros((B, K, 2), np.int64)
-        self.alive = np.zeros((B, K), np.bool_)
-        self.hidden = np.zeros((B, K), np.bool_)
-        self.n_burning = np.zeros(B, np.int64)
-        self.n_grass = np.zeros(B, np.int64)
-        self.contained = np.zeros(B, np.bool_)
-        self.escaped = np.zeros(B, np.bool_)
+        self.alive, self.hidden = np.zeros((B, K), np.bool_), np.zeros((B, K), np.bool_)
+        self.origins = np.zeros((B, F, 2), np.int64)
+        self.n_burning, self.n_grass = np.zeros(B, np.int64), np.zeros(B, np.int64)
+        self.n_burnable, self.houses_burnt = np.zeros(B, np.int64), np.zeros(B, np.int64)
+        self.contained, self.escaped = np.zeros(B, np.bool_), np.zeros(B, np.bool_)
         self.done = np.ones(B, np.bool_)  # nothing to step before the first reset
         self.steps = np.zeros(B, np.int64)
         self.rng_state = np.zeros(B, np.uint64)
         self.seed(seed)
         # the kernels' structs, as plain tuples of the same arrays (see rules.KERNEL)
-        self._state = tuple(State(self.cell, self.temperature, self.fuel, self.pos, self.alive,
-                                  self.hidden, self.n_burning, self.n_grass, self.contained,
-                                  self.escaped, self.done, self.steps, self.rng_state))
+        self._state = tuple(State(
+            self.cell, self.kind, self.temperature, self.fuel, self.fuel0, self.threshold,
+            self.heat, self.pos, self.alive, self.hidden, self.origins, self.n_burning,
+            self.n_grass, self.n_burnable, self.houses_burnt, self.contained, self.escaped,
+            self.done, self.steps, self.rng_state))
         self._result = StepResult(
             rewards=np.zeros((B, K), np.float64), terminated=np.zeros(B, np.bool_),
             truncated=np.zeros(B, np.bool_), died=np.zeros((B, K), np.bool_),
-            newly_contained=np.zeros(B, np.bool_))
+            newly_contained=np.zeros(B, np.bool_), houses=np.zeros(B, np.int64))
         r = self._result
         self._outcome = tuple(Outcome(r.rewards, r.died, r.terminated, r.truncated,
-                                      r.newly_contained))
-        # breadth-first search buffers (see rules.fire_reaches_border) and the ignitions
-        # of one fire phase: scratch, not state
-        self._scratch = Scratch(stamp=np.zeros(N * N, np.int64), gen=np.zeros(1, np.int64),
-                                queue=np.zeros(N * N, np.int64), ignited=np.zeros(N * N, np.int64))
+                                      r.newly_contained, r.houses))
+        # search buffers and each env's last escape path (rules.update_containment), one
+        # fire phase's ignitions and a generator's noise: scratch, not state
+        cells = np.zeros(N * N, np.int64)
+        self._scratch = Scratch(
+            stamp=cells.copy(), gen=np.zeros(1, np.int64), queue=cells.copy(),
+            parent=cells.copy(), escape=np.zeros((B, 4 * N), np.int64),
+            escape_len=np.zeros(B, np.int64), ignited=cells.copy(), noise=np.zeros((N, N)),
+            lattice=np.zeros(lattice_size(N)))
         self._scratch_tuple = tuple(self._scratch)
         self._no_starts = np.zeros((B, K, 2), np.int64)
         self._all = np.ones(B, np.bool_)
@@ -132,11 +166,18 @@ class FireCore:
 
     @config.setter
     def config(self, config: FireConfig) -> None:
-        """Change the rules; the grid size and the number of bulldozers must stay."""
-        if (config.grid_size, config.n_bulldozers) != (self.grid_size, self.n_bulldozers):
-            raise ValueError("a core's grid_size and n_bulldozers cannot change")
+        """Change the rules; the grid size, the bulldozers and the fires must stay."""
+        shape = (config.grid_size, config.n_bulldozers, config.n_fires)
+        if shape != (self.grid_size, self.n_bulldozers, self.n_fires):
+            raise ValueError("a core's grid_size, n_bulldozers and n_fires cannot change")
         self._config = config
         self._rules = tuple(_rules(config))
+        self._forget_searches()  # a kept escape may not hold under other rules
+
+    def _forget_searches(self) -> None:
+        self._scratch.stamp[:] = 0  # visit marks must lie below the search generation
+        self._scratch.gen[0] = 0
+        self._scratch.escape_len[:] = 0
 
     # -- seeding and reset -------------------------------------------------------------
     def seed(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -170,8 +211,10 @@ class FireCore:
         else:
             starts = self._check_starts(starts, mask)
             use_starts = mask.copy()
-        reset_kernel(mask, self._state, self._rules, use_starts, starts)
+        reset_kernel(mask, self._state, self._rules, use_starts, starts, self._scratch_tuple)
         self._has_reset = True
+        if use_starts.any():
+            self._check_start_cells(use_starts)
 
     def _check_starts(self, starts, mask: np.ndarray) -> np.ndarray:
         B, K, N = self.num_envs, self.n_bulldozers, self.grid_size
@@ -182,9 +225,20 @@ class FireCore:
         if np.any(sel < 0) or np.any(sel >= N):
             raise ValueError(f"starts: every (x, y) must lie in 0..{N - 1}, got {sel.tolist()}")
         ox, oy = self.config.fire_origin
-        if np.any((sel[..., 0] == ox) & (sel[..., 1] == oy)):
+        if self.config.ignition == "center" and np.any((sel[..., 0] == ox) & (sel[..., 1] == oy)):
             raise ValueError(f"starts: a bulldozer cannot start on the fire at {(ox, oy)}")
         return starts
+
+    def _check_start_cells(self, envs: np.ndarray) -> None:
+        """Given start cells must be enterable and not burn on the map just drawn."""
+        b, k = np.nonzero(envs[:, None] & np.ones(self.n_bulldozers, np.bool_))
+        x, y = self.pos[b, k, 0], self.pos[b, k, 1]
+        bad = (self.cell[b, y, x] == BURNING) | ~TRAVERSABLE[self.kind[b, y, x]]
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"starts: env {int(b[i])}'s bulldozer {int(k[i])} cannot start at "
+                             f"{(int(x[i]), int(y[i]))}: the cell burns or cannot be entered; "
+                             f"reset again")
 
     # -- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:
@@ -194,11 +248,14 @@ class FireCore:
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         """Restore :meth:`state_dict` output of a core with the same config and batch size.
 
-        Keys that start with ``_`` (scratch buffers some checkpoints hold) are ignored;
-        a state without ``hidden`` (saved before the field existed) hides no bulldozer.
+        Keys that start with ``_`` (scratch buffers some checkpoints hold) are ignored. A
+        state saved before the terrain existed lacks the per-cell arrays: on the paper's
+        grass field they are rebuilt (a grass map, the fire at the centre).
         """
         state = {k: v for k, v in state.items() if not k.startswith("_")}
-        state.setdefault("hidden", np.zeros_like(self.hidden))
+        missing = [k for k in _LATER_KEYS if k not in state]
+        if missing and set(state) | set(_LATER_KEYS) == set(STATE_KEYS):
+            state = self._with_grass_field(state, missing)
         fits = set(state) == set(STATE_KEYS) and all(
             getattr(self, k).shape == np.shape(v) for k, v in state.items())
         if not fits:
@@ -207,8 +264,7 @@ class FireCore:
                              f"{self.n_bulldozers} bulldozers)")
         for k, v in state.items():
             np.copyto(getattr(self, k), v)
-        self._scratch.stamp[:] = 0  # visit marks must lie below the search generation
-        self._scratch.gen[0] = 0
+        self._forget_searches()
         self._has_reset = True
 
     # -- stepping ----------------------------------------------------------------------
@@ -248,10 +304,25 @@ class FireCore:
         """(B, k, 4) int8: 1 where the move stays on the grid and does not enter fire."""
         if out is None:
             out = np.empty((self.num_envs, self.n_bulldozers, N_ACTIONS), np.int8)
-        action_mask_kernel(self._state, out)
+        action_mask_kernel(self._state, self._rules, out)
         return out
 
     @property
     def undamaged_fraction(self) -> np.ndarray:
-        """(B,) p = cells never burnt and never dug, over N²."""
-        return self.n_grass / float(self.grid_size**2)
+        """(B,) p = cells that can burn and never burnt nor were dug, over the cells that
+        could burn at the start (N² on the paper's grass field)."""
+        return self.n_grass / self.n_burnable
+
+    def _with_grass_field(self, state: dict, missing: list[str]) -> dict:
+        cfg = self.config
+        if cfg.terrain != "uniform" or cfg.terrain_map is not None or cfg.ignition != "center":
+            raise ValueError(f"core state lacks {missing}, which a core of this terrain "
+                             f"and ignition cannot rebuild")
+        B, N = self.num_envs, self.grid_size
+        fuel, thresh, heat = cfg.kind_table()[0]
+        filled = dict(kind=np.zeros((B, N, N), np.int8), fuel0=np.full((B, N, N), fuel),
+                      threshold=np.full((B, N, N), thresh), heat=np.full((B, N, N), heat),
+                      origins=np.tile(np.array(cfg.fire_origin, np.int64), (B, 1, 1)),
+                      n_burnable=np.full(B, N * N, np.int64), houses_burnt=np.zeros(B, np.int64),
+                      hidden=np.zeros((B, self.n_bulldozers), np.bool_))
+        return {**{k: filled[k] for k in missing}, **state}

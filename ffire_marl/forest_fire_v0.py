@@ -11,10 +11,10 @@
 | Agents               | k = `n_bulldozers` (1 in the paper; bulldozers can die)      |
 | Action Shape         | ()                                                           |
 | Action Values        | Discrete(4)                                                  |
-| Observation Shape    | (3, N, N) for k = 1, (4, N, N) for k > 1                     |
-| Observation Values   | {0, 1} (int8)                                                |
-| State Shape          | (3, N, N)                                                    |
-| State Values         | {0, 1} (int8)                                                |
+| Observation Shape    | (3, N, N) for k = 1, (4, N, N) for k > 1, + extra planes     |
+| Observation Values   | {0, 1} (int8); the ``fuel`` plane 0..100                     |
+| State Shape          | (3, N, N) + extra planes                                     |
+| State Values         | {0, 1} (int8); the ``fuel`` plane 0..100                     |
 
 ## Description
 
@@ -25,6 +25,9 @@ their four orthogonal neighbours; a cell whose temperature exceeds the ignition 
 ignites, and a burning cell burns out when its fuel is spent. Bulldozers move one cell
 per step and dig every cell they enter: dug cells never burn, so a closed line of dug
 cells around the fire *contains* it. A bulldozer that drives into a burning cell dies.
+Options beyond the paper (``docs/environment.md``, "Richer fires"): wind, diagonal
+spread, maps of trees, water, rock and houses, fires anywhere and several of them,
+extra observation planes, and named scenarios.
 
 This module is a thin PettingZoo view of the batched simulator
 :class:`ffire_marl.core.FireCore` (one environment, ``num_envs=1``): every rule
@@ -58,8 +61,11 @@ accepted; ``bool``, floats (even ``1.0``), strings and arrays of other shapes ra
 | 2 | dug cells (1 = dug; 1 = *not* dug with ``invert_dug_plane=True``, as the authors' code fed it) |
 | 3 | the other living bulldozers (only when k > 1) |
 
-Flattened, the k = 1 observation has 3N² inputs (300 for N = 10). ``state()`` is the
-global ``(3, N, N)`` view: all living bulldozers, burning cells, dug cells.
+Then one plane per name of ``observation_planes`` (``non_burnable``, ``house``,
+``burnt``, ``fuel``: percent of the cell's starting fuel). ``env.plane_names`` lists the
+planes in order. Flattened, the paper's k = 1 observation has 3N² inputs (300 for
+N = 10). ``state()`` is the global view: all living bulldozers, burning cells, dug
+cells, then the extra planes (``env.state_plane_names``).
 
 ## Rewards
 
@@ -72,6 +78,7 @@ authors' implementation) exactly one of, by priority:
    burnt and never dug;
 4. ``step_reward`` (-1) otherwise.
 
+``house_reward`` (0 in the paper) is added for each house that catches fire.
 ``reward_mode="sum"`` adds simultaneous rewards (the paper's text). For k > 1,
 ``reward_sharing="team"`` (default) gives every bulldozer the same reward, counting any
 death; ``reward_sharing="individual"`` pays the death penalty only to the bulldozer that
@@ -97,14 +104,19 @@ forest_fire_v0.parallel_env(grid_size=10, n_bulldozers=1, max_cycles=None, rende
     heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0,
     ignition_temperature=None, fuel=20.0, start_radii=(1, 2, 3), reward_mode="priority",
     reward_sharing="team", invert_dug_plane=False, hide_after_offgrid_move=False,
-    contained_reward=1000.0, death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0)
+    contained_reward=1000.0, death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0,
+    wind_speed=0.0, wind_direction=0.0, diagonal_spread=False, terrain="uniform",
+    terrain_map=None, ignition="center", n_fires=1, house_reward=0.0,
+    observation_planes=())
+# a named scenario, with overrides:
+forest_fire_v0.parallel_env(scenario="wildland", grid_size=32, n_bulldozers=4)
 # or, equivalently, with a prepared rule set (a preset, say):
 forest_fire_v0.parallel_env(config=ffire_marl.preset("implementation"), render_mode=None)
 ```
 
-Every keyword except ``render_mode`` and ``config`` is a field of
+Every keyword except ``render_mode``, ``scenario`` and ``config`` is a field of
 :class:`ffire_marl.config.FireConfig`, which validates it (``ValueError`` naming the field).
-``config=`` and field keywords are mutually exclusive. Unknown keywords raise ``TypeError``.
+``config=`` and field keywords (or ``scenario``) are mutually exclusive. Unknown keywords raise ``TypeError``.
 
 `grid_size`: N, the grid is N x N (N >= 5; the paper uses 10 and 14).
 
@@ -128,6 +140,11 @@ the fire model.
 `hide_after_offgrid_move`: a bulldozer that tried to leave the grid is missing from the
 observations until its next move onto the grid, as the authors' code drew it.
 
+`wind_speed`, `wind_direction`, `diagonal_spread`, `terrain`, `terrain_map`,
+`ignition`, `n_fires`, `house_reward`, `observation_planes`: richer fires
+(``docs/environment.md``); `scenario`: ``"paper"``, ``"windy"``, ``"wildland"`` or
+``"village"``, a named set of them.
+
 ``reset(seed=None, options=None)``: ``seed`` seeds the start-cell stream (the same seed
 gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
 ``options={"starts": {"bulldozer_0": (x, y), ...}}`` places every bulldozer exactly
@@ -139,6 +156,9 @@ gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
 * v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets, the
   ``ignition_temperature`` and ``hide_after_offgrid_move`` fields; every default gives the
   same episodes bit for bit.
+* v0, ffire_marl 0.3.0: richer fires (wind, diagonal spread, cell kinds and maps, fires
+  anywhere, extra planes, scenarios), ``plane_names``, ``info["houses_burnt"]``; every
+  default gives the same episodes bit for bit.
 """
 
 from __future__ import annotations
@@ -156,7 +176,8 @@ from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
 from ffire_marl.info import batch_info, bulldozer_info
-from ffire_marl.validate import as_action, as_cell, as_seed, build_config, check_options, check_render_mode
+from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_options,
+                                 check_render_mode, planes_space)
 
 __all__ = ["ForestFireParallelEnv", "env", "parallel_env", "raw_env"]
 
@@ -184,9 +205,12 @@ class ForestFireParallelEnv(ParallelEnv):
         self.possible_agents = [f"bulldozer_{k}" for k in range(K)]
         self.agent_name_mapping = {a: k for k, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
-        self._observation_spaces = {a: Box(0, 1, (C, N, N), np.int8) for a in self.possible_agents}
+        space = planes_space(cfg)
+        self._observation_spaces = {a: space for a in self.possible_agents}
         self._action_spaces = {a: Discrete(N_ACTIONS) for a in self.possible_agents}
-        self.state_space = Box(0, 1, (3, N, N), np.int8)
+        self.state_space = planes_space(cfg, cfg.state_plane_names)
+        self.plane_names = list(cfg.plane_names)
+        self.state_plane_names = list(cfg.state_plane_names)
         self._actions = np.zeros((1, K), np.int64)
         self._live: dict[str, int] = {}
         self._has_reset = False
@@ -338,11 +362,13 @@ class ForestFireParallelEnv(ParallelEnv):
         return observations, infos
 
     def state(self) -> np.ndarray:
-        """Global state ``(3, N, N)`` int8: all living bulldozers, burning, dug (as plane 2)."""
+        """Global state int8 (``state_plane_names``): all living, observed bulldozers,
+        burning, dug (as plane 2), then the extra planes."""
         obs = self._core.observe()[0]
         st = np.empty(self.state_space.shape, np.int8)
         np.max(obs[:, 0], axis=0, out=st[0])
-        st[1:] = obs[0, 1:3]
+        st[1:3] = obs[0, 1:3]
+        st[3:] = obs[0, obs.shape[1] - len(self.config.observation_planes):]
         return st
 
     def render(self):

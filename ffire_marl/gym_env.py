@@ -20,13 +20,16 @@ rule; see ``docs/environment.md`` and :mod:`ffire_marl.forest_fire_v0` for the r
 
 ## Observation Space
 
-``Box(0, 1, (3, N, N), int8)``: planes (bulldozer, burning, dug), indexed ``[plane, y, x]``.
+``Box(0, 1, (3, N, N), int8)``: planes (bulldozer, burning, dug), indexed ``[plane, y, x]``,
+then one per name of ``observation_planes`` (the ``fuel`` plane is 0..100);
+``env.plane_names`` lists them.
 
 ## Rewards
 
 As in the paper preset (``reward_mode="priority"``): +1000 the first time the fire is
 contained, else -1000 on death, else +1000 p when the fire has burnt out (p = undamaged
 fraction), else -1 per step. ``reward_mode="sum"`` adds simultaneous rewards.
+``house_reward`` is added for each house that catches fire.
 
 ## Episode End
 
@@ -37,14 +40,15 @@ Terminated when the bulldozer dies or the fire has burnt out; truncated after
 ## Info
 
 ``info`` has ``"action_mask"`` (int8 (4,): moves that stay on the grid and avoid fire),
-``"contained"`` (bool), ``"n_burning"`` (int), ``"undamaged_fraction"`` (float) and
-``"died"`` (bool). The vector env gives the same keys as arrays over the batch, each with
+``"contained"`` (bool), ``"n_burning"`` (int), ``"undamaged_fraction"`` (float),
+``"houses_burnt"`` (int) and ``"died"`` (bool). The vector env gives the same keys as arrays over the batch, each with
 its Gymnasium ``"_key"`` mask.
 
 ## Arguments
 
 The same keywords as :func:`ffire_marl.forest_fire_v0.parallel_env` (every ``FireConfig``
-field, or ``config=FireConfig(...)``, plus ``render_mode``); ``n_bulldozers`` must be 1.
+field, ``scenario=NAME`` with overrides, or ``config=FireConfig(...)``, plus
+``render_mode``); ``n_bulldozers`` must be 1.
 The vector env also takes ``num_envs`` and ``autoreset_mode``.
 
 ## Seeding
@@ -72,6 +76,9 @@ until ``reset(options={"reset_mask": mask})``.
 * v0, ffire_marl 0.2.0: the ``paper`` and ``implementation`` presets, the
   ``ignition_temperature`` and ``hide_after_offgrid_move`` fields; every default gives the
   same episodes bit for bit.
+* v0, ffire_marl 0.3.0: richer fires (``docs/environment.md``), ``scenario=``,
+  ``plane_names``, ``info["houses_burnt"]``; every default gives the same episodes bit
+  for bit.
 """
 
 from __future__ import annotations
@@ -80,7 +87,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-from gymnasium.spaces import Box, Discrete
+from gymnasium.spaces import Discrete
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -89,7 +96,8 @@ from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
 from ffire_marl.info import batch_info, bulldozer_info, vector_info
-from ffire_marl.validate import as_action, as_cell, as_seed, build_config, check_options, check_render_mode
+from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_options,
+                                 check_render_mode, planes_space)
 
 __all__ = ["ENV_ID", "ForestFireEnv", "ForestFireVectorEnv"]
 
@@ -117,7 +125,8 @@ class ForestFireEnv(gymnasium.Env):
         self.config = cfg
         self._core = FireCore(cfg, num_envs=1)
         N = cfg.grid_size
-        self.observation_space = Box(0, 1, (3, N, N), np.int8)
+        self.observation_space = planes_space(cfg)
+        self.plane_names = list(cfg.plane_names)
         self.action_space = Discrete(N_ACTIONS)
         self._action = np.zeros((1, 1), np.int64)
         self._core_seeded = False
@@ -217,11 +226,12 @@ class ForestFireVectorEnv(VectorEnv):
         self.num_envs = B = int(num_envs)
         self._core = FireCore(cfg, num_envs=B)
         N = cfg.grid_size
-        self.single_observation_space = Box(0, 1, (3, N, N), np.int8)
+        self.single_observation_space = planes_space(cfg)
+        self.plane_names = list(cfg.plane_names)
         self.single_action_space = Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, B)
         self.action_space = batch_space(self.single_action_space, B)
-        self._obs_shape = (B, 3, N, N)
+        self._obs_shape = (B, cfg.n_planes, N, N)
         self._autoreset = np.zeros(B, np.bool_)
         self._has_reset = False
 

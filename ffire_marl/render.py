@@ -1,18 +1,24 @@
 """Drawing a :class:`~ffire_marl.core.FireCore` environment: one implementation for every adapter.
 
-Everything here reads the core's public state (``cell``, ``pos``, ``alive``) of one
-environment ``b`` of the batch and never changes it.
+Everything here reads the core's public state (``cell``, ``kind``, ``pos``, ``alive``)
+of one environment ``b`` of the batch and never changes it. A drawing shows the truth:
+a bulldozer hidden from the observations is drawn.
 
 * :func:`rgb_array` -- a ``uint8`` image ``(N * cell_px, N * cell_px, 3)`` in the paper's
-  colours (Fig. 1): trees/grass green, dug cells brown, burning cells red, burnt cells
-  black, bulldozers white (dead bulldozers are not drawn).
+  colours (Fig. 1): grass green, dug cells brown, burning cells red, burnt cells black,
+  bulldozers white (dead bulldozers are not drawn); and trees dark green, houses
+  ochre, water blue, rock grey.
 * :func:`ansi` -- one character per cell, rows separated by ``"\\n"``::
 
-      +   grass / trees (burnable)
+      +   grass (the paper's burnable cell)
+      T   trees
+      H   a house
+      ~   water
+      ^   rock or road
       @   burning
       #   burnt (dead)
       =   dug (fire line)
-      B   a living bulldozer (drawn over the dug cell it stands on)
+      B   a living bulldozer (drawn over the cell it stands on)
 
 * :class:`HumanRenderer` -- a pygame window (optional extra ``ffire_marl[human]``;
   pygame is imported only when a window is opened; headless tests use
@@ -29,7 +35,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ffire_marl.core import BURNING, BURNT, DUG, GRASS, FireCore
+from ffire_marl.config import HOUSE, ROCK, TREES, WATER
+from ffire_marl.core import BLOCKED, BURNING, BURNT, DUG, GRASS, FireCore
 
 #: RGB colour per cell code (index = code), as in the paper's Fig. 1.
 GRASS_RGB = (34, 139, 34)
@@ -51,6 +58,18 @@ _CHARS[BURNT] = "#"
 _CHARS[DUG] = "="
 BULLDOZER_CHAR = "B"
 
+# a cell that can burn (GRASS) or never does (BLOCKED) is drawn by its kind
+KIND_RGB = {TREES: (0, 90, 20), HOUSE: (205, 150, 50), WATER: (40, 90, 200),
+            ROCK: (128, 128, 128)}
+KIND_CHARS = {TREES: "T", HOUSE: "H", WATER: "~", ROCK: "^"}
+
+
+def _by_kind(core: FireCore, b: int, table: dict) -> list[tuple[np.ndarray, object]]:
+    """(mask, value) for every kind of ``table`` the cells of env b show."""
+    shown = (core.cell[b] == GRASS) | (core.cell[b] == BLOCKED)
+    return [(shown & (core.kind[b] == k), v) for k, v in table.items()]
+
+
 DEFAULT_CELL_PX = 32
 
 
@@ -65,6 +84,8 @@ def _check_index(core: FireCore, b: int) -> int:
 def _cell_colours(core: FireCore, b: int) -> np.ndarray:
     """(N, N, 3) uint8: one colour per cell, living bulldozers white."""
     img = _PALETTE[core.cell[b]]
+    for mask, rgb in _by_kind(core, b, KIND_RGB):
+        img[mask] = rgb
     alive = core.alive[b]
     if alive.any():
         p = core.pos[b][alive]
@@ -96,6 +117,8 @@ def ansi(core: FireCore, b: int = 0) -> str:
     """Env ``b`` of ``core`` as text: N lines of N characters (legend in the module docstring)."""
     b = _check_index(core, b)
     chars = _CHARS[core.cell[b]]
+    for mask, ch in _by_kind(core, b, KIND_CHARS):
+        chars[mask] = ch
     alive = core.alive[b]
     for k in np.flatnonzero(alive):
         x, y = core.pos[b, k]

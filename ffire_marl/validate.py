@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from gymnasium.spaces import Box
 
 from ffire_marl.config import FireConfig
 from ffire_marl.rules import N_ACTIONS
@@ -18,32 +19,46 @@ from ffire_marl.rules import N_ACTIONS
 CONFIG_FIELDS = frozenset(f.name for f in dataclasses.fields(FireConfig))
 
 
-def build_config(config: FireConfig | None = None, **kwargs: Any) -> FireConfig:
-    """A :class:`FireConfig` from either ``config`` or FireConfig field keywords.
+def build_config(config: FireConfig | None = None, scenario: str | None = None,
+                 **kwargs: Any) -> FireConfig:
+    """A :class:`FireConfig` from either ``config`` or FireConfig field keywords, the
+    latter on top of a named ``scenario`` when one is given.
 
     Unknown keywords raise ``TypeError`` naming them; giving both ``config`` and field
-    keywords raises ``ValueError``; impossible values raise FireConfig's ``ValueError``.
+    keywords (or a scenario) raises ``ValueError``; impossible values raise FireConfig's
+    ``ValueError``.
     """
     unknown = sorted(set(kwargs) - CONFIG_FIELDS)
     if unknown:
         raise TypeError(
             f"unknown keyword argument(s) {unknown}; expected FireConfig fields "
-            f"{sorted(CONFIG_FIELDS)}, config=FireConfig(...) or render_mode"
+            f"{sorted(CONFIG_FIELDS)}, scenario=, config=FireConfig(...) or render_mode"
         )
     if config is not None:
         if not isinstance(config, FireConfig):
             raise TypeError(f"config must be a FireConfig, got {type(config).__name__}")
-        if kwargs:
+        if kwargs or scenario is not None:
             raise ValueError(
-                f"pass either config=FireConfig(...) or FireConfig field keywords, not both "
-                f"(got config and {sorted(kwargs)})"
+                f"pass either config=FireConfig(...) or FireConfig field keywords and "
+                f"scenario=, not both (got config and {sorted(kwargs) or ['scenario']})"
             )
         return config
     if isinstance(kwargs.get("start_radii"), (list, np.ndarray)):
         kwargs["start_radii"] = tuple(
             int(r) if isinstance(r, np.integer) else r for r in kwargs["start_radii"]
         )
+    if scenario is not None:
+        return FireConfig.from_scenario(scenario, **kwargs)
     return FireConfig(**kwargs)
+
+
+def planes_space(config: FireConfig, names: tuple[str, ...] | None = None) -> Box:
+    """``Box(0, high, (C, N, N), int8)`` over ``names`` (the observation's planes by
+    default): high is 1 for a binary plane, 100 for the fuel percent."""
+    names = config.plane_names if names is None else names
+    N = config.grid_size
+    high = np.stack([np.full((N, N), config.plane_high(n), np.int8) for n in names])
+    return Box(np.zeros_like(high), high, dtype=np.int8)
 
 
 def as_action(a: Any, who: str) -> int:

@@ -30,6 +30,18 @@ def test_show_is_deterministic_under_a_seed(tmp_path, capsys):
     assert outs[0] == outs[1]
 
 
+def test_show_draws_a_scenario_and_the_frame_asked_for(tmp_path, capsys):
+    png = tmp_path / "f.png"
+    args = ["show", "--scenario", "village", "--grid-size", "16", "--seed", "1", "--gif", "",
+            "--png", str(png), "--png-step", "0"]
+    assert cli.main(args) == 0
+    assert "contained=" in capsys.readouterr().out
+    picture = np.asarray(Image.open(png))
+    assert picture.shape == (16 * 32, 16 * 32, 3)
+    assert (picture == (205, 150, 50)).all(axis=2).any()  # the village's houses, in ochre
+    assert (picture[::32, ::32] == (220, 30, 30)).all(axis=2).sum() == 1  # step 0: one fire
+
+
 def test_unknown_command_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["fly"])

@@ -420,9 +420,9 @@ def test_state_dict_holds_the_state_only_and_refuses_what_does_not_fit():
     core = FireCore(FireConfig(), num_envs=2, seed=1)
     core.reset()
     state = core.state_dict()
-    assert set(state) == {"cell", "temperature", "fuel", "pos", "alive", "hidden", "n_burning",
-                          "n_grass",
-                          "contained", "escaped", "done", "steps", "rng_state"}
+    from ffire_marl.core import STATE_KEYS
+
+    assert set(state) == set(STATE_KEYS) and "rng_state" in state and "kind" in state
     other = FireCore(FireConfig(), num_envs=2, seed=2)
     other.load_state_dict(dict(state, _stamp=np.zeros(3), _gen=np.zeros(1)))  # scratch: ignored
     np.testing.assert_array_equal(other.pos, core.pos)
@@ -473,11 +473,19 @@ def test_the_scripted_agent_knows_where_a_hidden_bulldozer_is():
     assert {int(ClockwisePolicy(cfg, s)(obs)[0, 0]) for s in range(40)} == {0}  # "dead"
 
 
-def test_a_core_state_saved_before_hidden_existed_loads():
+def test_a_core_state_saved_before_the_terrain_existed_loads_on_the_grass_field():
+    from ffire_marl.core import _LATER_KEYS
+
     core = FireCore(FireConfig(), num_envs=2, seed=1)
     core.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        core.step(rng.integers(0, 4, (2, 1)))
     state = core.state_dict()
-    del state["hidden"]
+    old = {k: v for k, v in state.items() if k not in _LATER_KEYS}
     other = FireCore(FireConfig(), num_envs=2, seed=2)
-    other.load_state_dict(state)
-    assert not other.hidden.any() and (other.pos == core.pos).all()
+    other.load_state_dict(old)
+    for k in state:
+        np.testing.assert_array_equal(getattr(other, k), state[k], err_msg=k)
+    with pytest.raises(ValueError, match="cannot rebuild"):
+        FireCore(FireConfig(terrain="patches"), num_envs=2).load_state_dict(old)

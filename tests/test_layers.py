@@ -17,6 +17,7 @@ PACKAGES = ("ffire_marl", "baselines")
 # lowest first; a module may import from its own layer or any layer below
 LAYERS = [
     ("ffire_marl.rng", "ffire_marl.config"),
+    ("ffire_marl.terrain",),
     ("ffire_marl.rules",),
     ("ffire_marl.core",),
     ("ffire_marl.info", "ffire_marl.validate", "ffire_marl.render"),

@@ -197,7 +197,8 @@ class _Collector:
     def _resolve(self, success: np.ndarray, failed: np.ndarray) -> None:
         if success.any():
             idx = np.flatnonzero(success)
-            nxt = self.policy(self.obs[idx], positions=(self.core.pos[idx], self.core.alive[idx]))
+            nxt = self.policy(self.obs[idx], positions=(self.core.pos[idx], self.core.alive[idx]),
+                              origins=self.core.origins[idx])
             self.act_buf[idx, self.t[idx]] = nxt[:, 0]  # the action it would take from s'
             for b in idx:
                 n = int(self.t[b])

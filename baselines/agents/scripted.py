@@ -1,7 +1,8 @@
 """The clockwise scripted agent (the paper's Fig. 3 and Algorithm 1; ``docs/baselines.md``).
 
 With (x, y) the bulldozer (x = column, y = row, y grows downward) and (m, m) the fire
-origin (``config.fire_origin``), the two allowed actions are
+origin (the cell the fire started in nearest to the bulldozer, or the centre,
+``config.fire_origin``, without a core), the two allowed actions are
 
 ======================  =======
 quadrant condition      actions
@@ -55,24 +56,35 @@ MAX_DRAWS = 12
 QUADRANT_ACTIONS = np.array([(S, W), (S, E), (N, E), (N, W)], dtype=np.int64)
 
 
-def quadrant(x, y, m: int):
-    """Row of the quadrant table for position(s) (x, y) around origin (m, m).
+def quadrant(x, y, m, my=None):
+    """Row of the quadrant table for position(s) (x, y) around origin (m, my), by
+    default (m, m).
 
-    Works on scalars and arrays; 0: x>=m, y>m; 1: x>m, y<=m; 2: x<=m, y<m;
-    3: x<m, y>=m. The origin itself maps to 0 (unreachable, see the module doc).
+    Works on scalars and arrays; 0: x>=m, y>my; 1: x>m, y<=my; 2: x<=m, y<my;
+    3: x<m, y>=my. The origin itself maps to 0 (unreachable, see the module doc).
     """
-    x = np.asarray(x)
-    y = np.asarray(y)
-    q = np.zeros(np.broadcast(x, y).shape, dtype=np.int64)
-    q = np.where((x > m) & (y <= m), 1, q)
-    q = np.where((x <= m) & (y < m), 2, q)
-    q = np.where((x < m) & (y >= m), 3, q)
+    x, y = np.asarray(x), np.asarray(y)
+    mx, my = m, m if my is None else my
+    q = np.zeros(np.broadcast(x, y, mx, my).shape, dtype=np.int64)
+    q = np.where((x > mx) & (y <= my), 1, q)
+    q = np.where((x <= mx) & (y < my), 2, q)
+    q = np.where((x < mx) & (y >= my), 3, q)
     return q
 
 
-def allowed_actions(x, y, m: int) -> np.ndarray:
+def nearest_fire(origins: np.ndarray, x: np.ndarray, y: np.ndarray):
+    """(mx, my) of the fire start nearest (Euclidean; the first on ties) to each
+    bulldozer: ``origins`` (B, fires, 2), ``x``, ``y`` (B, k)."""
+    dx = x[:, :, None] - origins[:, None, :, 0]
+    dy = y[:, :, None] - origins[:, None, :, 1]
+    i = np.argmin(dx * dx + dy * dy, axis=2)[..., None]
+    return (np.take_along_axis(origins[:, None, :, 0], i, axis=2)[..., 0],
+            np.take_along_axis(origins[:, None, :, 1], i, axis=2)[..., 0])
+
+
+def allowed_actions(x, y, m, my=None) -> np.ndarray:
     """The two allowed actions for position(s) (x, y): shape (..., 2)."""
-    return QUADRANT_ACTIONS[quadrant(x, y, m)]
+    return QUADRANT_ACTIONS[quadrant(x, y, m, my)]
 
 
 def _bits(u: np.ndarray) -> np.ndarray:
@@ -107,9 +119,10 @@ class ClockwisePolicy:
         self.origin = config.fire_origin
         self.rng = np.random.default_rng(seed)
 
-    def __call__(self, obs: np.ndarray, core=None, positions=None) -> np.ndarray:
+    def __call__(self, obs: np.ndarray, core=None, positions=None, origins=None) -> np.ndarray:
         """Actions (B, k) for ``obs``. The bulldozers' positions are ``positions`` =
-        (pos (B, k, 2), alive (B, k)), else the core's, else plane 0 of ``obs``."""
+        (pos (B, k, 2), alive (B, k)), else the core's, else plane 0 of ``obs``; the fire
+        starts are ``origins`` (B, fires, 2), else the core's, else the centre."""
         obs = np.asarray(obs)
         if obs.ndim != 5:
             raise ValueError(f"obs: expected shape (B, k, C, N, N), got {obs.shape}")
@@ -126,8 +139,13 @@ class ClockwisePolicy:
         else:
             pos, alive = positions
             x, y = pos[..., 0], pos[..., 1]
-        m = self.origin[0]
-        pair = allowed_actions(x, y, m)                        # (B, k, 2)
+        if origins is None and core is not None:
+            origins = core.origins
+        if origins is not None:  # the fire start nearest to each bulldozer
+            mx, my = nearest_fire(origins, x, y)
+        else:
+            mx, my = self.origin
+        pair = allowed_actions(x, y, mx, my)                   # (B, k, 2)
         tx = x[..., None] + ACTION_DELTAS[pair, 0]
         ty = y[..., None] + ACTION_DELTAS[pair, 1]
         inside = (tx >= 0) & (tx < n) & (ty >= 0) & (ty < n)
@@ -148,12 +166,19 @@ class ClockwiseAgent:
     def __init__(self, config: FireConfig, seed: int | None = 0):
         self.policy = ClockwisePolicy(config, seed)
 
-    def act(self, obs: np.ndarray) -> int:
+    def act(self, obs: np.ndarray, origins=None) -> int:
+        """The action for ``obs``; ``origins`` (fires, 2) are the cells (x, y) the fires
+        started in (``env.core.origins[0]``), the centre when not given."""
         obs = np.asarray(obs)
         n = self.policy.grid_size
         if obs.ndim != 3 or obs.shape[1:] != (n, n):
             raise ValueError(f"obs: expected shape (C, {n}, {n}), got {obs.shape}")
-        return int(self.policy(obs[None, None])[0, 0])
+        if origins is not None:
+            origins = np.asarray(origins, dtype=np.int64)
+            if origins.ndim != 2 or origins.shape[1] != 2:
+                raise ValueError(f"origins: expected shape (fires, 2), got {origins.shape}")
+            origins = origins[None]
+        return int(self.policy(obs[None, None], origins=origins)[0, 0])
 
 
 def run_baseline(config: FireConfig, episodes: int, *, seed: int = 0, num_envs: int = 256,
