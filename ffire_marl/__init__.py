@@ -7,7 +7,7 @@ from ffire_marl.core import FireCore
 from ffire_marl import forest_fire_v0  # noqa: E402  (PettingZoo: parallel_env / raw_env / env)
 from ffire_marl.gym_env import ENV_ID, ForestFireEnv, ForestFireVectorEnv  # noqa: E402
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 __all__ = [
     "ENV_ID",
     "FireConfig",

@@ -36,6 +36,8 @@ TERRAINS = ("uniform", "patches", "wildland", "river", "village")
 IGNITIONS = ("center", "random")
 EXTRA_PLANES = ("non_burnable", "house", "burnt", "fuel")
 """Observation planes beyond the paper's, chosen by name (``observation_planes``)."""
+STATE_PLANES = ("temperature", "fuel_left")
+"""Continuous planes a centralised state may add (``state_planes``): float32 values."""
 
 # cell kinds: code -> (name, burnable, traversable, fuel, ignition threshold, heat
 # potential); grass takes the config's own fuel, threshold and heat potential
@@ -152,11 +154,14 @@ class FireConfig:
     observation_planes: tuple[str, ...] = ()
     """Extra observation planes after the paper's, by name: 'non_burnable', 'house',
     'burnt', 'fuel' (percent of the cell's starting fuel, 0..100)."""
+    state_planes: tuple[str, ...] = ()
+    """Continuous planes after the centralised state's others: 'temperature', 'fuel_left'
+    (each cell's value, as float32; the state is then float32 throughout)."""
 
     def __post_init__(self) -> None:
         if self.terrain_map is not None and not isinstance(self.terrain_map, tuple):
             object.__setattr__(self, "terrain_map", _as_map(self.terrain_map))
-        for name in ("start_radii", "observation_planes"):
+        for name in ("start_radii", "observation_planes", "state_planes"):
             if isinstance(getattr(self, name), (list, np.ndarray)):
                 object.__setattr__(self, name, tuple(getattr(self, name)))
         self.validate()
@@ -194,13 +199,16 @@ class FireConfig:
 
     @property
     def state_plane_names(self) -> tuple[str, ...]:
-        """The global state's planes (``state()`` of the PettingZoo env), in order."""
-        return ("bulldozers", "burning", "dug") + self.observation_planes
+        """The centralised state's planes (``state()`` of the PettingZoo env), in order:
+        one per bulldozer, burning, dug, the extra observation planes, the state planes."""
+        own = tuple(f"bulldozer_{k}" for k in range(self.n_bulldozers)) + ("burning", "dug")
+        return own + self.observation_planes + self.state_planes
 
     @staticmethod
-    def plane_high(name: str) -> int:
-        """The largest value of a plane: 1, or 100 for ``fuel`` (percent)."""
-        return 100 if name == "fuel" else 1
+    def plane_high(name: str) -> float:
+        """The largest value of a plane: 1, 100 for ``fuel`` (percent), unbounded for
+        the continuous state planes."""
+        return math.inf if name in STATE_PLANES else 100 if name == "fuel" else 1
 
     @property
     def start_cells(self) -> list[tuple[int, int]]:
@@ -232,6 +240,7 @@ class FireConfig:
         d = dataclasses.asdict(self)
         d["start_radii"] = list(self.start_radii)
         d["observation_planes"] = list(self.observation_planes)
+        d["state_planes"] = list(self.state_planes)
         if self.terrain_map is not None:
             d["terrain_map"] = [list(row) for row in self.terrain_map]
         return d
@@ -244,7 +253,7 @@ class FireConfig:
         if unknown:
             raise ValueError(f"unknown FireConfig field(s): {sorted(unknown)}")
         d = dict(d)
-        for name in ("start_radii", "observation_planes"):
+        for name in ("start_radii", "observation_planes", "state_planes"):
             if name in d:
                 d[name] = tuple(d[name])
         return cls(**d)
@@ -316,11 +325,11 @@ def _check_choices(c: FireConfig) -> None:
     for name in ("invert_dug_plane", "hide_after_offgrid_move", "diagonal_spread"):
         if not isinstance(getattr(c, name), bool):
             raise ValueError(f"{name} must be a bool, got {getattr(c, name)!r}")
-    planes = c.observation_planes
-    bad = [p for p in planes if p not in EXTRA_PLANES]
-    if bad or len(set(planes)) != len(planes):
-        raise ValueError(f"observation_planes must be distinct names from {EXTRA_PLANES}, "
-                         f"got {planes!r}")
+    for name, allowed in (("observation_planes", EXTRA_PLANES), ("state_planes", STATE_PLANES)):
+        planes = getattr(c, name)
+        if not isinstance(planes, tuple) or any(p not in allowed for p in planes) \
+                or len(set(planes)) != len(planes):
+            raise ValueError(f"{name} must be distinct names from {allowed}, got {planes!r}")
 
 
 def _check_rings(c: FireConfig) -> None:

@@ -88,6 +88,7 @@ def _rules(config: FireConfig) -> Rules:
         ring_len=np.array([len(r) for r in rings], np.int64),
         max_cycles=0 if config.max_cycles is None else int(config.max_cycles),
         priority=config.reward_mode == "priority", team=config.reward_sharing == "team",
+        several=config.n_bulldozers > 1,
         r_contained=float(config.contained_reward), r_death=float(config.death_reward),
         r_burnout=float(config.burnout_reward), r_step=float(config.step_reward),
         r_house=float(config.house_reward), invert_dug=bool(config.invert_dug_plane),

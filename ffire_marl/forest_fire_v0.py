@@ -13,8 +13,8 @@
 | Action Values        | Discrete(4)                                                  |
 | Observation Shape    | (3, N, N) for k = 1, (4, N, N) for k > 1, + extra planes     |
 | Observation Values   | {0, 1} (int8); the ``fuel`` plane 0..100                     |
-| State Shape          | (3, N, N) + extra planes                                     |
-| State Values         | {0, 1} (int8); the ``fuel`` plane 0..100                     |
+| State Shape          | (k + 2, N, N) + extra planes + state planes                  |
+| State Values         | {0, 1} (int8); ``fuel`` 0..100; float32 with state planes    |
 
 ## Description
 
@@ -64,8 +64,10 @@ accepted; ``bool``, floats (even ``1.0``), strings and arrays of other shapes ra
 Then one plane per name of ``observation_planes`` (``non_burnable``, ``house``,
 ``burnt``, ``fuel``: percent of the cell's starting fuel). ``env.plane_names`` lists the
 planes in order. Flattened, the paper's k = 1 observation has 3N² inputs (300 for
-N = 10). ``state()`` is the global view: all living bulldozers, burning cells, dug
-cells, then the extra planes (``env.state_plane_names``).
+N = 10). ``state()`` is the centralised view (``env.state_space``,
+``env.state_plane_names``): one plane per bulldozer in ``possible_agents`` order (its
+true cell; zero once dead), burning, dug, the extra planes, then ``state_planes``
+(``temperature``, ``fuel_left``: float32).
 
 ## Rewards
 
@@ -82,12 +84,18 @@ authors' implementation) exactly one of, by priority:
 ``reward_mode="sum"`` adds simultaneous rewards (the paper's text). For k > 1,
 ``reward_sharing="team"`` (default) gives every bulldozer the same reward, counting any
 death; ``reward_sharing="individual"`` pays the death penalty only to the bulldozer that
-died.
+died. For k > 1 a death is never free: on the containment step a bulldozer the death
+penalty reaches gets ``contained_reward + death_reward`` (k = 1 keeps the paper's rule).
 
 ## Episode End
 
-* A bulldozer that enters a burning cell dies: it gets ``terminations[agent] = True`` on
-  that step and leaves ``agents``.
+* A bulldozer that enters a burning cell dies. With ``dead_agents="remove"`` (default) it
+  gets ``terminations[agent] = True`` on that step and leaves ``agents``. With
+  ``dead_agents="stay"`` it stays in ``agents``, inert, until the episode ends: its plane
+  0 is zero, its reward 0 after the death step, ``infos[agent]["alive"]`` False, its
+  action mask all ones, its actions ignored; it terminates with everyone.
+* Actions of known bulldozers that are no longer live are ignored (both modes); unknown
+  names raise ``ValueError``.
 * The episode *terminates* for every remaining bulldozer when no cell burns any more or
   when every bulldozer is dead. Containment does **not** end the episode.
 * With ``max_cycles=M`` the episode is *truncated* for every remaining bulldozer after M
@@ -101,20 +109,20 @@ After the episode is over (``agents == []``), ``step({})`` returns five empty di
 from ffire_marl import forest_fire_v0
 
 forest_fire_v0.parallel_env(grid_size=10, n_bulldozers=1, max_cycles=None, render_mode=None,
-    heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0,
+    dead_agents="remove", heat_potential=0.3, heat_factor=0.54, ignition_threshold=3.0,
     ignition_temperature=None, fuel=20.0, start_radii=(1, 2, 3), reward_mode="priority",
     reward_sharing="team", invert_dug_plane=False, hide_after_offgrid_move=False,
     contained_reward=1000.0, death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0,
     wind_speed=0.0, wind_direction=0.0, diagonal_spread=False, terrain="uniform",
     terrain_map=None, ignition="center", n_fires=1, house_reward=0.0,
-    observation_planes=())
+    observation_planes=(), state_planes=())
 # a named scenario, with overrides:
 forest_fire_v0.parallel_env(scenario="wildland", grid_size=32, n_bulldozers=4)
 # or, equivalently, with a prepared rule set (a preset, say):
 forest_fire_v0.parallel_env(config=ffire_marl.preset("implementation"), render_mode=None)
 ```
 
-Every keyword except ``render_mode``, ``scenario`` and ``config`` is a field of
+Every keyword except ``render_mode``, ``dead_agents``, ``scenario`` and ``config`` is a field of
 :class:`ffire_marl.config.FireConfig`, which validates it (``ValueError`` naming the field).
 ``config=`` and field keywords (or ``scenario``) are mutually exclusive. Unknown keywords raise ``TypeError``.
 
@@ -123,6 +131,11 @@ Every keyword except ``render_mode``, ``scenario`` and ``config`` is a field of
 `n_bulldozers`: k, the number of bulldozers (1 in the paper).
 
 `max_cycles`: step limit reported as truncation (``None`` = no limit).
+
+`dead_agents`: ``"remove"`` (default) or ``"stay"`` (a constant agent set; see Episode
+End). Not a ``FireConfig`` field: it is how the PettingZoo view reports deaths.
+
+`state_planes`: continuous planes of ``state()`` (``"temperature"``, ``"fuel_left"``).
 
 `render_mode`: ``None``, ``"human"`` (pygame window), ``"rgb_array"`` or ``"ansi"``.
 
@@ -159,6 +172,10 @@ gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
 * v0, ffire_marl 0.3.0: richer fires (wind, diagonal spread, cell kinds and maps, fires
   anywhere, extra planes, scenarios), ``plane_names``, ``info["houses_burnt"]``; every
   default gives the same episodes bit for bit.
+* v0, ffire_marl 0.4.0: ``dead_agents="stay"``; actions of dead bulldozers are ignored
+  (they raised); ``state()`` has a plane per bulldozer and optional ``state_planes``;
+  ``infos[a]["alive"]``; for k > 1 a death on the containment step costs its penalty.
+  k = 1 gives the same episodes and rewards bit for bit.
 """
 
 from __future__ import annotations
@@ -176,8 +193,9 @@ from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
 from ffire_marl.info import batch_info, bulldozer_info
-from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_options,
-                                 check_render_mode, planes_space)
+from ffire_marl.spaces import global_state, observation_space, state_space
+from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_dead_agents,
+                                 check_options, check_render_mode)
 
 __all__ = ["ForestFireParallelEnv", "env", "parallel_env", "raw_env"]
 
@@ -196,19 +214,20 @@ class ForestFireParallelEnv(ParallelEnv):
     }
 
     def __init__(self, config: FireConfig | None = None, render_mode: str | None = None,
-                 **kwargs: Any):
+                 dead_agents: str = "remove", **kwargs: Any):
         cfg = build_config(config, **kwargs)
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.dead_agents = check_dead_agents(dead_agents)
         self.config = cfg
         self._core = FireCore(cfg, num_envs=1)
         N, K, C = cfg.grid_size, cfg.n_bulldozers, cfg.n_planes
         self.possible_agents = [f"bulldozer_{k}" for k in range(K)]
         self.agent_name_mapping = {a: k for k, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
-        space = planes_space(cfg)
+        space = observation_space(cfg)
         self._observation_spaces = {a: space for a in self.possible_agents}
         self._action_spaces = {a: Discrete(N_ACTIONS) for a in self.possible_agents}
-        self.state_space = planes_space(cfg, cfg.state_plane_names)
+        self.state_space = state_space(cfg)
         self.plane_names = list(cfg.plane_names)
         self.state_plane_names = list(cfg.state_plane_names)
         self._actions = np.zeros((1, K), np.int64)
@@ -310,20 +329,8 @@ class ForestFireParallelEnv(ParallelEnv):
             return {}, {}, {}, {}, {}
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
-        live = self._live
-        buf = self._actions
-        for agent, a in actions.items():
-            k = live.get(agent)
-            if k is None:
-                raise ValueError(self._not_live(agent))
-            if type(a) is not int or a < 0 or a >= N_ACTIONS:
-                a = as_action(a, agent)
-            buf[0, k] = a
-        if len(actions) != len(agents):
-            missing = [a for a in agents if a not in actions]
-            raise ValueError(f"missing action for live bulldozer(s) {missing}")
-
-        res = self._core.step(buf)
+        self._take_actions(actions)
+        res = self._core.step(self._actions)
         term = bool(res.terminated[0])
         trunc = bool(res.truncated[0])
         died = res.died[0].tolist()
@@ -331,45 +338,56 @@ class ForestFireParallelEnv(ParallelEnv):
         observations, infos = self._observe(agents, res.died)
         rewards, terminations, truncations = {}, {}, {}
         idx = self.agent_name_mapping
-        survivors = []
+        stay = self.dead_agents == "stay"
         for a in agents:
             k = idx[a]
-            rewards[a] = rew[k]
-            d = died[k]
+            rewards[a] = rew[k]  # 0 for a bulldozer dead before this step
+            d = died[k] and not stay  # "stay": the dead terminate with the episode
             terminations[a] = d or term
             truncations[a] = trunc and not d
-            if not (d or term or trunc):
-                survivors.append(a)
-        if len(survivors) != len(agents):
-            self.agents = survivors
-            self._live = {a: idx[a] for a in survivors}
+        alive = self._core.alive[0]
+        self._live = {} if term or trunc else {a: idx[a] for a in agents if alive[idx[a]]}
+        if term or trunc:
+            self.agents = []
+        elif not stay and len(self._live) != len(agents):
+            self.agents = list(self._live)
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
 
-    def _not_live(self, agent: Any) -> str:
-        if agent in self.agent_name_mapping:
-            return f"agent {agent!r} is not live (it died or the episode ended); live agents are {self.agents}"
-        return f"unknown agent {agent!r}; agents are {self.possible_agents}"
+    def _take_actions(self, actions: Mapping) -> None:
+        """Actions of the living bulldozers into the core's buffer. An action of a known
+        bulldozer that is dead is ignored (as PettingZoo's ``aec_to_parallel`` does); an
+        unknown name, a bad value or a missing living bulldozer raises ``ValueError``."""
+        live, buf, given = self._live, self._actions, 0
+        for agent, a in actions.items():
+            k = live.get(agent)
+            if k is None:
+                if agent in self.agent_name_mapping:
+                    continue
+                raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+            if type(a) is not int or a < 0 or a >= N_ACTIONS:
+                a = as_action(a, agent)
+            buf[0, k] = a
+            given += 1
+        if given != len(live):
+            missing = [a for a in live if a not in actions]
+            raise ValueError(f"missing action for live bulldozer(s) {missing}")
 
     def _observe(self, agents: list[str], died: np.ndarray | None):
         """Observations and infos for ``agents`` from fresh core arrays (never reused)."""
         obs = self._core.observe()[0]  # (K, C, N, N), a new array every call
         batch = batch_info(self._core, died)
+        if self.dead_agents == "stay":  # a dead bulldozer's actions are all equally ignored
+            batch["action_mask"][~batch["alive"]] = 1
         idx = self.agent_name_mapping
         observations = {a: obs[idx[a]] for a in agents}
         infos = {a: bulldozer_info(batch, 0, idx[a]) for a in agents}
         return observations, infos
 
     def state(self) -> np.ndarray:
-        """Global state int8 (``state_plane_names``): all living, observed bulldozers,
-        burning, dug (as plane 2), then the extra planes."""
-        obs = self._core.observe()[0]
-        st = np.empty(self.state_space.shape, np.int8)
-        np.max(obs[:, 0], axis=0, out=st[0])
-        st[1:3] = obs[0, 1:3]
-        st[3:] = obs[0, obs.shape[1] - len(self.config.observation_planes):]
-        return st
+        """The centralised state (``state_plane_names``; :mod:`ffire_marl.spaces`)."""
+        return global_state(self._core, 0)
 
     def render(self):
         return self._renderer(self._core, 0)

@@ -96,8 +96,9 @@ from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
 from ffire_marl.info import batch_info, bulldozer_info, vector_info
+from ffire_marl.spaces import observation_space
 from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_options,
-                                 check_render_mode, planes_space)
+                                 check_render_mode)
 
 __all__ = ["ENV_ID", "ForestFireEnv", "ForestFireVectorEnv"]
 
@@ -125,7 +126,7 @@ class ForestFireEnv(gymnasium.Env):
         self.config = cfg
         self._core = FireCore(cfg, num_envs=1)
         N = cfg.grid_size
-        self.observation_space = planes_space(cfg)
+        self.observation_space = observation_space(cfg)
         self.plane_names = list(cfg.plane_names)
         self.action_space = Discrete(N_ACTIONS)
         self._action = np.zeros((1, 1), np.int64)
@@ -226,7 +227,7 @@ class ForestFireVectorEnv(VectorEnv):
         self.num_envs = B = int(num_envs)
         self._core = FireCore(cfg, num_envs=B)
         N = cfg.grid_size
-        self.single_observation_space = planes_space(cfg)
+        self.single_observation_space = observation_space(cfg)
         self.plane_names = list(cfg.plane_names)
         self.single_action_space = Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, B)

@@ -3,7 +3,8 @@
 Per bulldozer: ``action_mask`` (int8 (4,): the moves that stay on the grid and do not
 enter fire), ``contained`` (the containment reward has been paid), ``n_burning``
 (burning cells after the step), ``undamaged_fraction`` (p), ``houses_burnt`` (houses
-that caught fire in this episode) and ``died`` (it entered fire on this step). :func:`batch_info` gives them as arrays over the whole batch,
+that caught fire in this episode), ``alive`` and ``died`` (it entered fire on this
+step). :func:`batch_info` gives them as arrays over the whole batch,
 :func:`bulldozer_info` one bulldozer's as Python scalars, and :func:`vector_info` the
 Gymnasium vector env's arrays with their ``_key`` masks.
 """
@@ -15,11 +16,12 @@ import numpy as np
 from ffire_marl.core import FireCore
 
 INFO_KEYS = ("action_mask", "contained", "n_burning", "undamaged_fraction", "houses_burnt",
-             "died")
+             "alive", "died")
 
 
 def batch_info(core: FireCore, died: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Fresh arrays: ``action_mask`` (B, k, 4), ``died`` (B, k) (all False when None)
+    """Fresh arrays: ``action_mask`` (B, k, 4), ``alive`` and ``died`` (B, k) (``died``
+    all False when None)
     and per env (B,) ``contained``, ``n_burning``, ``undamaged_fraction``,
     ``houses_burnt``."""
     return {
@@ -28,6 +30,7 @@ def batch_info(core: FireCore, died: np.ndarray | None = None) -> dict[str, np.n
         "n_burning": core.n_burning.copy(),
         "undamaged_fraction": core.undamaged_fraction,
         "houses_burnt": core.houses_burnt.copy(),
+        "alive": core.alive.copy(),
         "died": np.zeros(core.alive.shape, np.bool_) if died is None else died.copy(),
     }
 
@@ -40,6 +43,7 @@ def bulldozer_info(batch: dict[str, np.ndarray], b: int, k: int) -> dict:
         "n_burning": int(batch["n_burning"][b]),
         "undamaged_fraction": float(batch["undamaged_fraction"][b]),
         "houses_burnt": int(batch["houses_burnt"][b]),
+        "alive": bool(batch["alive"][b, k]),
         "died": bool(batch["died"][b, k]),
     }
 
@@ -52,6 +56,6 @@ def vector_info(batch: dict[str, np.ndarray], mask: np.ndarray | None = None) ->
     out = {}
     for key in INFO_KEYS:
         v = batch[key]
-        out[key] = v[:, 0] if key in ("action_mask", "died") else v
+        out[key] = v[:, 0] if key in ("action_mask", "alive", "died") else v
         out["_" + key] = m
     return out

@@ -74,6 +74,7 @@ Rules = namedtuple("Rules", [
     "max_cycles",         # step limit, 0 = none
     "priority",           # one reward per step by priority (else their sum)
     "team",               # every bulldozer counts any death (else only its own)
+    "several",            # k > 1: a death is never hidden by the containment reward
     "r_contained", "r_death", "r_burnout", "r_step", "r_house",
     "invert_dug",         # observation plane 2 as 1 = not dug
     "hide_offgrid",       # a bulldozer whose move failed is not observed
@@ -453,10 +454,11 @@ def update_containment(s, p, sc, b, n_burning):
 @numba.njit(inline="always", **KERNEL)
 def bulldozer_reward(p, contained, died, burnt_out, undamaged):
     """Phase 5, one bulldozer: by priority contained > died > burnt out > step, or
-    (``p.priority`` False) the sum of those that apply, the step reward when none does."""
+    (``p.priority`` False) the sum of those that apply, the step reward when none does.
+    With several bulldozers a death on the containment step costs its penalty too."""
     if p.priority:
         if contained:
-            return p.r_contained
+            return p.r_contained + (p.r_death if died and p.several else 0.0)
         if died:
             return p.r_death
         if burnt_out:

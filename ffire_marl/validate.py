@@ -11,7 +11,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from gymnasium.spaces import Box
 
 from ffire_marl.config import FireConfig
 from ffire_marl.rules import N_ACTIONS
@@ -50,15 +49,6 @@ def build_config(config: FireConfig | None = None, scenario: str | None = None,
     if scenario is not None:
         return FireConfig.from_scenario(scenario, **kwargs)
     return FireConfig(**kwargs)
-
-
-def planes_space(config: FireConfig, names: tuple[str, ...] | None = None) -> Box:
-    """``Box(0, high, (C, N, N), int8)`` over ``names`` (the observation's planes by
-    default): high is 1 for a binary plane, 100 for the fuel percent."""
-    names = config.plane_names if names is None else names
-    N = config.grid_size
-    high = np.stack([np.full((N, N), config.plane_high(n), np.int8) for n in names])
-    return Box(np.zeros_like(high), high, dtype=np.int8)
 
 
 def as_action(a: Any, who: str) -> int:
@@ -100,6 +90,16 @@ def as_cell(value: Any, who: str, grid_size: int) -> tuple[int, int]:
             f"(0..{grid_size - 1}), got {(x, y)}"
         )
     return x, y
+
+
+DEAD_AGENTS = ("remove", "stay")
+
+
+def check_dead_agents(mode: Any) -> str:
+    """``dead_agents`` of the PettingZoo envs: ``"remove"`` or ``"stay"``."""
+    if mode not in DEAD_AGENTS:
+        raise ValueError(f"dead_agents must be one of {DEAD_AGENTS}, got {mode!r}")
+    return mode
 
 
 def check_render_mode(render_mode: str | None, modes) -> str | None:

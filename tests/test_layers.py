@@ -20,9 +20,10 @@ LAYERS = [
     ("ffire_marl.terrain",),
     ("ffire_marl.rules",),
     ("ffire_marl.core",),
-    ("ffire_marl.info", "ffire_marl.validate", "ffire_marl.render"),
+    ("ffire_marl.info", "ffire_marl.validate", "ffire_marl.render", "ffire_marl.spaces"),
     ("ffire_marl.forest_fire_v0", "ffire_marl.gym_env"),
     ("ffire_marl",),
+    ("ffire_marl.integrations",),  # each imports its library: only when used
     ("baselines.formats",),
     ("baselines.agents",),
     ("baselines.learning",),
@@ -123,7 +124,8 @@ def test_importing_the_env_package_imports_no_heavy_dependency():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True).stdout.split()
     # (numba imports scipy itself where it is installed)
-    heavy = {"torch", "matplotlib", "supersuit", "PIL", "tqdm", "pygame", "ray", "baselines"}
+    heavy = {"torch", "matplotlib", "supersuit", "PIL", "tqdm", "pygame", "ray", "baselines",
+             "benchmarl", "torchrl", "tensordict", "stable_baselines3", "tianshou"}
     assert heavy.isdisjoint(out), heavy & set(out)
 
 
@@ -131,6 +133,8 @@ def test_the_env_package_imports_only_its_four_dependencies_at_module_level():
     allowed = {"numpy", "numba", "gymnasium", "pettingzoo", "ffire_marl"} | set(sys.stdlib_module_names)
     found = set()
     for path in sorted((ROOT / "ffire_marl").rglob("*.py")):
+        if "integrations" in path.parts:  # imported only when used, each behind an extra
+            continue
         for node in ast.parse(path.read_text()).body:  # module level only; lazy imports may differ
             if isinstance(node, ast.Import):
                 found |= {a.name.split(".")[0] for a in node.names}

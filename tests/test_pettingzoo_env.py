@@ -156,11 +156,11 @@ def test_state():
     env = forest_fire_v0.parallel_env(n_bulldozers=3)
     obs, _ = env.reset(seed=1)
     s = env.state()
-    assert env.state_space.contains(s)
-    assert s[0].sum() == 3
-    np.testing.assert_array_equal(s[1:], obs["bulldozer_0"][1:3])
-    for a in env.agents:
-        assert np.all(s[0] >= obs[a][0])
+    assert env.state_space.contains(s) and s.shape == (5, 10, 10)
+    assert env.state_plane_names == ["bulldozer_0", "bulldozer_1", "bulldozer_2", "burning", "dug"]
+    np.testing.assert_array_equal(s[3:], obs["bulldozer_0"][1:3])
+    for k, a in enumerate(env.possible_agents):  # one plane per bulldozer: who is where
+        np.testing.assert_array_equal(s[k], obs[a][0])
     aec = forest_fire_v0.env(n_bulldozers=3)
     aec.reset(seed=1)
     np.testing.assert_array_equal(aec.state(), s)
@@ -385,12 +385,18 @@ def test_dead_bulldozer_leaves_agents_team_reward():
     assert obs["bulldozer_1"][3].sum() == 0      # ... and is not seen by the others
     assert infos["bulldozer_1"]["action_mask"].sum() > 0
     np.testing.assert_array_equal(infos["bulldozer_0"]["action_mask"], 0)
-    # the survivor plays on alone; the dead one may not act any more
-    with pytest.raises(ValueError, match="bulldozer_0"):
-        env.step({"bulldozer_0": 0, "bulldozer_1": 1})
-    obs, rew, term, trunc, infos = env.step({"bulldozer_1": 1})
+    # the survivor plays on alone; an action for the dead one is ignored, a name that is
+    # no bulldozer's is refused
+    twin = forest_fire_v0.parallel_env(n_bulldozers=2)
+    twin.reset(seed=0, options=two_starts())
+    twin.step({"bulldozer_0": 3, "bulldozer_1": 0})
+    obs, rew, term, trunc, infos = env.step({"bulldozer_0": 2, "bulldozer_1": 1})
     assert set(obs) == {"bulldozer_1"} and rew == {"bulldozer_1": -1.0}
     assert term == {"bulldozer_1": False}
+    obs_twin = twin.step({"bulldozer_1": 1})[0]
+    np.testing.assert_array_equal(obs["bulldozer_1"], obs_twin["bulldozer_1"])
+    with pytest.raises(ValueError, match="bulldozer_7"):
+        env.step({"bulldozer_1": 1, "bulldozer_7": 0})
 
 
 def test_individual_reward_sharing():

@@ -1,0 +1,58 @@
+"""The observation and state spaces of every adapter, and the centralised state, built
+in one place from a config and a core (``docs/environment.md``, "Multi-agent API").
+
+* :func:`observation_space` -- ``Box(0, high, (C, N, N), int8)`` over
+  ``config.plane_names``: high is 1 on a binary plane, 100 on the ``fuel`` percent.
+* :func:`state_space` and :func:`global_state` -- the centralised state over
+  ``config.state_plane_names``: one plane per bulldozer (its cell; zero once it is
+  dead), burning, dug (encoded as in the observations), the extra observation planes,
+  then the continuous ``state_planes`` (temperature, fuel left). It is int8 unless
+  continuous planes are asked for, float32 then. The bulldozers' planes show where they
+  are, whether or not the observations hide them: a centralised critic sees the truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.spaces import Box
+
+from ffire_marl.config import FireConfig
+from ffire_marl.core import FireCore
+
+
+def _box(config: FireConfig, names: tuple[str, ...], dtype) -> Box:
+    N = config.grid_size
+    high = np.stack([np.full((N, N), config.plane_high(n), dtype) for n in names])
+    return Box(np.zeros_like(high), high, dtype=dtype)
+
+
+def observation_space(config: FireConfig) -> Box:
+    """One bulldozer's observation space."""
+    return _box(config, config.plane_names, np.int8)
+
+
+def state_dtype(config: FireConfig) -> type:
+    return np.float32 if config.state_planes else np.int8
+
+
+def state_space(config: FireConfig) -> Box:
+    """The centralised state's space."""
+    return _box(config, config.state_plane_names, state_dtype(config))
+
+
+def global_state(core: FireCore, b: int = 0) -> np.ndarray:
+    """The centralised state of env ``b`` of ``core``: a fresh array."""
+    cfg = core.config
+    K, n_extra = core.n_bulldozers, len(cfg.observation_planes)
+    obs = core.observe()[b, 0]  # the map's planes are the same in every bulldozer's view
+    st = np.zeros(state_space(cfg).shape, state_dtype(cfg))
+    for k in np.flatnonzero(core.alive[b]):
+        x, y = core.pos[b, k]
+        st[k, y, x] = 1
+    st[K:K + 2] = obs[1:3]
+    if n_extra:
+        st[K + 2:K + 2 + n_extra] = obs[obs.shape[0] - n_extra:]
+    arrays = {"temperature": core.temperature, "fuel_left": core.fuel}
+    for i, name in enumerate(cfg.state_planes):
+        st[K + 2 + n_extra + i] = arrays[name][b]
+    return st
