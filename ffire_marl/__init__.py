@@ -5,7 +5,8 @@ from ffire_marl.core import FireCore
 
 # adapters (thin views of FireCore)
 from ffire_marl import forest_fire_v0  # noqa: E402  (PettingZoo: parallel_env / raw_env / env)
-from ffire_marl.gym_env import ENV_ID, ForestFireEnv, ForestFireVectorEnv  # noqa: E402
+from ffire_marl.gym_env import ENV_ID, ForestFireEnv  # noqa: E402
+from ffire_marl.vector_env import ForestFireVectorEnv  # noqa: E402
 
 __version__ = "0.4.0"
 __all__ = [
@@ -31,7 +32,7 @@ def _register() -> None:
         gymnasium.register(
             id=ENV_ID,
             entry_point="ffire_marl.gym_env:ForestFireEnv",
-            vector_entry_point="ffire_marl.gym_env:ForestFireVectorEnv",
+            vector_entry_point="ffire_marl.vector_env:ForestFireVectorEnv",
         )
 
 

@@ -192,7 +192,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
-from ffire_marl.info import batch_info, bulldozer_info
+from ffire_marl.info import batch_info, bulldozer_info, make_dead_inert
 from ffire_marl.spaces import global_state, observation_space, state_space
 from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_dead_agents,
                                  check_options, check_render_mode)
@@ -378,8 +378,8 @@ class ForestFireParallelEnv(ParallelEnv):
         """Observations and infos for ``agents`` from fresh core arrays (never reused)."""
         obs = self._core.observe()[0]  # (K, C, N, N), a new array every call
         batch = batch_info(self._core, died)
-        if self.dead_agents == "stay":  # a dead bulldozer's actions are all equally ignored
-            batch["action_mask"][~batch["alive"]] = 1
+        if self.dead_agents == "stay":
+            make_dead_inert(batch)
         idx = self.agent_name_mapping
         observations = {a: obs[idx[a]] for a in agents}
         infos = {a: bulldozer_info(batch, 0, idx[a]) for a in agents}

@@ -9,9 +9,9 @@ rule; see ``docs/environment.md`` and :mod:`ffire_marl.forest_fire_v0` for the r
 
 * :class:`ForestFireEnv` -- a ``gymnasium.Env`` over ``FireCore(config, num_envs=1)``,
   registered as ``"ffire_marl/ForestFire-v0"`` (``gym.make("ffire_marl/ForestFire-v0")``).
-* :class:`ForestFireVectorEnv` -- a ``gymnasium.vector.VectorEnv`` over ONE
-  ``FireCore(config, num_envs=B)``: all B environments advance in one compiled kernel call
-  (``gym.make_vec("ffire_marl/ForestFire-v0", num_envs=B, vectorization_mode="vector_entry_point")``).
+* :class:`ForestFireVectorEnv` (:mod:`ffire_marl.vector_env`, re-exported here) -- the
+  native ``gymnasium.vector.VectorEnv``: B fires in one ``FireCore``, each bulldozer a
+  sub-env (``gym.make_vec("ffire_marl/ForestFire-v0", num_envs=B, vectorization_mode="vector_entry_point")``).
 
 ## Action Space
 
@@ -49,7 +49,6 @@ its Gymnasium ``"_key"`` mask.
 The same keywords as :func:`ffire_marl.forest_fire_v0.parallel_env` (every ``FireConfig``
 field, ``scenario=NAME`` with overrides, or ``config=FireConfig(...)``, plus
 ``render_mode``); ``n_bulldozers`` must be 1.
-The vector env also takes ``num_envs`` and ``autoreset_mode``.
 
 ## Seeding
 
@@ -60,15 +59,10 @@ env ``i`` of a ``ForestFireVectorEnv`` reset with ``seed=s`` (and as the Petting
 Gymnasium expects; when the first reset has no seed the core seed is drawn from
 ``self.np_random``. A reset without a seed continues the stream.
 
-## Vector env autoreset
+## Vector env
 
-``metadata["autoreset_mode"]`` is ``AutoresetMode.NEXT_STEP`` by default (as Gymnasium's
-``CartPoleVectorEnv``): the step that ends sub-env i returns its final observation; the
-*next* step resets it, ignores its action and returns its first observation with reward 0
-and ``terminated = truncated = False``. ``autoreset_mode="SameStep"`` instead resets in the
-same step and puts the final observation in ``info["final_obs"]`` (object array) and the
-final info in ``info["final_info"]``; ``"Disabled"`` leaves finished sub-envs finished
-until ``reset(options={"reset_mask": mask})``.
+:mod:`ffire_marl.vector_env` documents the vector env: its sub-envs (one per bulldozer),
+seeding per fire and the autoreset modes.
 
 ## Version History
 
@@ -88,17 +82,14 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium.spaces import Discrete
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
 
 from ffire_marl import render as _render
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS, FireCore
-from ffire_marl.info import batch_info, bulldozer_info, vector_info
+from ffire_marl.info import batch_info, bulldozer_info
 from ffire_marl.spaces import observation_space
-from ffire_marl.validate import (as_action, as_cell, as_seed, build_config, check_options,
-                                 check_render_mode)
+from ffire_marl.validate import as_action, as_cell, as_seed, build_config, check_options, check_render_mode
+from ffire_marl.vector_env import ForestFireVectorEnv  # noqa: F401  (its home before 0.4.0)
 
 __all__ = ["ENV_ID", "ForestFireEnv", "ForestFireVectorEnv"]
 
@@ -190,177 +181,3 @@ class ForestFireEnv(gymnasium.Env):
 
     def close(self) -> None:
         self._renderer.close()
-
-
-class ForestFireVectorEnv(VectorEnv):
-    """B single-bulldozer forest fires stepped together in one ``FireCore(config, num_envs=B)``.
-
-    ``reset(seed=s)`` gives sub-env i the stream of seed ``s + i``; ``seed=[s0, s1, ...]``
-    (length B, ``None`` entries draw fresh entropy) seeds each sub-env. Options:
-    ``"reset_mask"`` (B,) bool -- reset only those sub-envs (seeds apply to them only);
-    ``"starts"`` (B, 2) ints -- the (x, y) start cell of every (reset) sub-env.
-    See the module docstring for the autoreset modes.
-    """
-
-    metadata = {
-        "render_modes": ["rgb_array", "ansi"],
-        "render_fps": 10,
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-    }
-
-    def __init__(self, num_envs: int = 1, config: FireConfig | None = None,
-                 render_mode: str | None = None,
-                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP, **kwargs: Any):
-        cfg = _single_bulldozer(build_config(config, **kwargs), "ForestFireVectorEnv")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        try:
-            mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            raise ValueError(
-                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
-            ) from None
-        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
-        self.autoreset_mode = mode
-        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
-        self.config = cfg
-        self.num_envs = B = int(num_envs)
-        self._core = FireCore(cfg, num_envs=B)
-        N = cfg.grid_size
-        self.single_observation_space = observation_space(cfg)
-        self.plane_names = list(cfg.plane_names)
-        self.single_action_space = Discrete(N_ACTIONS)
-        self.observation_space = batch_space(self.single_observation_space, B)
-        self.action_space = batch_space(self.single_action_space, B)
-        self._obs_shape = (B, cfg.n_planes, N, N)
-        self._autoreset = np.zeros(B, np.bool_)
-        self._has_reset = False
-
-    @property
-    def core(self) -> FireCore:
-        """The underlying batched :class:`FireCore` (read it, do not step it)."""
-        return self._core
-
-    # -- reset ----------------------------------------------------------------------------
-    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
-        core = self._core
-        options = check_options(options)
-        mask = self._reset_mask(options.get("reset_mask"))
-        starts = self._starts(options.get("starts"), mask)
-        if seed is not None:
-            self._seed(seed, mask)
-        elif not self._has_reset:
-            core.seed(int(self.np_random.integers(2**63)))
-        core.reset(mask=mask, starts=starts)
-        if mask is None:
-            self._autoreset[:] = False
-        else:
-            self._autoreset[mask] = False
-        self._has_reset = True
-        obs = core.observe().reshape(self._obs_shape)
-        return obs, self._infos(None)
-
-    def _reset_mask(self, value: Any) -> np.ndarray | None:
-        if value is None:
-            return None
-        mask = np.asarray(value)
-        if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape "
-                             f"({self.num_envs},), got {mask.dtype} {mask.shape}")
-        return mask
-
-    def _starts(self, value: Any, mask: np.ndarray | None) -> np.ndarray | None:
-        if value is None:
-            return None
-        B = self.num_envs
-        starts = np.asarray(value)
-        if starts.shape == (B, 1, 2):
-            starts = starts.reshape(B, 2)
-        if starts.shape != (B, 2) or starts.dtype.kind not in "iu":
-            raise ValueError(f"options['starts'] must be integers of shape ({B}, 2) "
-                             f"(x, y per sub-env), got {starts.dtype} {starts.shape}")
-        sel = starts if mask is None else starts[mask]
-        for i, xy in enumerate(sel):
-            as_cell(xy, f"sub-env {i}", self.config.grid_size)
-        return starts.astype(np.int64).reshape(B, 1, 2)
-
-    def _seed(self, seed: Any, mask: np.ndarray | None) -> None:
-        core, B = self._core, self.num_envs
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            s = as_seed(seed)
-            self._np_random, self._np_random_seed = seeding.np_random(s)
-            core.seed(s, mask=mask)
-            return
-        seeds = list(seed)
-        if len(seeds) != B:
-            raise ValueError(f"seed: expected an int or a list of {B} seeds, got {len(seeds)}")
-        idx = range(B) if mask is None else np.flatnonzero(mask)
-        one = np.zeros(B, np.bool_)
-        for b in idx:
-            s = seeds[b]
-            s = int(np.random.SeedSequence().entropy % (2**63)) if s is None else as_seed(s)
-            one[:] = False
-            one[b] = True
-            core.seed(s, mask=one)
-
-    # -- step -----------------------------------------------------------------------------
-    def step(self, actions: Any):
-        if not self._has_reset:
-            raise RuntimeError("call reset() before step()")
-        core = self._core
-        a = np.asarray(actions)
-        if a.shape != (self.num_envs,):
-            raise ValueError(f"actions: expected shape ({self.num_envs},), got {a.shape}")
-        res = core.step(a)  # validates dtype and range; skips finished sub-envs
-        mode = self.autoreset_mode
-        rewards = res.rewards[:, 0].copy()
-        terminated = res.terminated.copy()
-        truncated = res.truncated.copy()
-        died = res.died.copy()  # (B, 1)
-        if mode is AutoresetMode.NEXT_STEP:
-            # sub-envs that ended on the previous step: reset now (the core skipped them, so
-            # their reward is 0 and terminated/truncated are False)
-            if self._autoreset.any():
-                core.reset(mask=self._autoreset)
-            self._autoreset = terminated | truncated
-            obs = core.observe().reshape(self._obs_shape)
-            infos = self._infos(died)
-        elif mode is AutoresetMode.SAME_STEP:
-            done = terminated | truncated
-            if done.any():
-                final_obs_all = core.observe().reshape(self._obs_shape)
-                final_info = self._infos(died, mask=done)
-                core.reset(mask=done)
-                obs = core.observe().reshape(self._obs_shape)
-                infos = self._infos(np.zeros_like(died))
-                final_obs = np.full(self.num_envs, None, dtype=object)
-                for b in np.flatnonzero(done):
-                    final_obs[b] = final_obs_all[b]
-                infos["final_obs"] = final_obs
-                infos["_final_obs"] = done
-                infos["final_info"] = final_info
-                infos["_final_info"] = done.copy()
-            else:
-                obs = core.observe().reshape(self._obs_shape)
-                infos = self._infos(died)
-        else:  # DISABLED: finished sub-envs stay finished until reset(options={"reset_mask": ...})
-            obs = core.observe().reshape(self._obs_shape)
-            infos = self._infos(died)
-        return obs, rewards, terminated, truncated, infos
-
-    def _infos(self, died: np.ndarray | None, mask: np.ndarray | None = None) -> dict[str, Any]:
-        """``died``: (B, 1) or None."""
-        return vector_info(batch_info(self._core, died), mask)
-
-    # -- render ---------------------------------------------------------------------------
-    def render(self):
-        mode = self.render_mode
-        if mode is None:
-            gymnasium.logger.warn("You are calling render method without specifying any render mode.")
-            return None
-        if mode == "rgb_array":
-            return tuple(_render.rgb_array(self._core, b) for b in range(self.num_envs))
-        return tuple(_render.ansi(self._core, b) for b in range(self.num_envs))
-
-    def close_extras(self, **kwargs: Any) -> None:
-        pass

@@ -6,7 +6,7 @@ enter fire), ``contained`` (the containment reward has been paid), ``n_burning``
 that caught fire in this episode), ``alive`` and ``died`` (it entered fire on this
 step). :func:`batch_info` gives them as arrays over the whole batch,
 :func:`bulldozer_info` one bulldozer's as Python scalars, and :func:`vector_info` the
-Gymnasium vector env's arrays with their ``_key`` masks.
+Gymnasium vector env's arrays (one entry per bulldozer) with their ``_key`` masks.
 """
 
 from __future__ import annotations
@@ -48,14 +48,25 @@ def bulldozer_info(batch: dict[str, np.ndarray], b: int, k: int) -> dict:
     }
 
 
+def make_dead_inert(batch: dict[str, np.ndarray]) -> None:
+    """A dead bulldozer that stays (``dead_agents="stay"``, the vector env's k > 1) has an
+    all-ones action mask: its actions are all equally ignored, and masked sampling stays
+    valid."""
+    batch["action_mask"][~batch["alive"]] = 1
+
+
+PER_BULLDOZER = ("action_mask", "alive", "died")
+
+
 def vector_info(batch: dict[str, np.ndarray], mask: np.ndarray | None = None) -> dict:
-    """Bulldozer 0 of every env, each key with its Gymnasium ``_key`` mask (all True
-    when ``mask`` is None)."""
-    B = len(batch["contained"])
-    m = np.ones(B, np.bool_) if mask is None else mask.copy()
+    """Every bulldozer of every env as one sub-env (env b's bulldozer i is sub-env
+    ``b * k + i``; an env's values repeated for each of its bulldozers), each key with
+    its Gymnasium ``_key`` mask (``mask``: (B,) envs, all True when None)."""
+    B, k = batch["alive"].shape
+    m = np.ones(B * k, np.bool_) if mask is None else np.repeat(mask, k)
     out = {}
     for key in INFO_KEYS:
         v = batch[key]
-        out[key] = v[:, 0] if key in ("action_mask", "alive", "died") else v
+        out[key] = v.reshape(B * k, *v.shape[2:]) if key in PER_BULLDOZER else np.repeat(v, k)
         out["_" + key] = m
     return out

@@ -276,8 +276,6 @@ def test_vector_bad_input():
         ForestFireVectorEnv(num_envs=0)
     with pytest.raises(ValueError, match="autoreset_mode"):
         ForestFireVectorEnv(num_envs=2, autoreset_mode="sometimes")
-    with pytest.raises(ValueError, match="n_bulldozers"):
-        ForestFireVectorEnv(num_envs=2, n_bulldozers=2)
 
 
 def test_make_vec_vector_entry_point():
@@ -327,7 +325,7 @@ def test_vector_wrappers_and_render():
 def test_registration_is_idempotent():
     assert ENV_ID in gym.registry
     spec = gym.spec(ENV_ID)
-    assert spec.vector_entry_point == "ffire_marl.gym_env:ForestFireVectorEnv"
+    assert spec.vector_entry_point == "ffire_marl.vector_env:ForestFireVectorEnv"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         importlib.reload(ffire_marl)

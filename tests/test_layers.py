@@ -21,7 +21,8 @@ LAYERS = [
     ("ffire_marl.rules",),
     ("ffire_marl.core",),
     ("ffire_marl.info", "ffire_marl.validate", "ffire_marl.render", "ffire_marl.spaces"),
-    ("ffire_marl.forest_fire_v0", "ffire_marl.gym_env"),
+    ("ffire_marl.forest_fire_v0", "ffire_marl.vector_env"),
+    ("ffire_marl.gym_env",),  # re-exports the vector env
     ("ffire_marl",),
     ("ffire_marl.integrations",),  # each imports its library: only when used
     ("baselines.formats",),
