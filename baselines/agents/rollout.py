@@ -33,6 +33,8 @@ class EpisodeLog:
     contained: np.ndarray  # bool: the containment reward was paid
     wall_s: float = 0.0
     total_steps: int = 0   # environment steps (sum of lengths)
+    contained_step: np.ndarray | None = None  # int64: the step that paid containment, -1 if none
+    undamaged: np.ndarray | None = None       # float64: undamaged fraction p at the end
 
     def __len__(self) -> int:
         return len(self.returns)
@@ -52,6 +54,16 @@ class EpisodeLog:
             "mean_length": float(self.lengths.mean()) if n else math.nan,
             "episodes": int(n),
             "steps_per_s": self.total_steps / self.wall_s if self.wall_s > 0 else math.nan,
+        }
+
+    def outcomes(self) -> dict:
+        """Statistics beyond :meth:`summary`: the mean step that paid the containment
+        reward (over the contained episodes) and the mean undamaged fraction at the end."""
+        contained = self.contained_step[self.contained] if self.contained_step is not None else []
+        return {
+            "mean_steps_to_containment": float(np.mean(contained)) if len(contained) else math.nan,
+            "forest_saved": (float(self.undamaged.mean())
+                             if self.undamaged is not None and len(self.undamaged) else math.nan),
         }
 
     def to_csv(self, path) -> None:
@@ -142,8 +154,11 @@ class _Recorder:
         self.log = EpisodeLog(returns=np.empty(episodes, np.float64),
                               lengths=np.empty(episodes, np.int64),
                               died=np.empty(episodes, np.bool_),
-                              contained=np.empty(episodes, np.bool_))
+                              contained=np.empty(episodes, np.bool_),
+                              contained_step=np.empty(episodes, np.int64),
+                              undamaged=np.empty(episodes, np.float64))
         self.running = RunningEpisodes(num_envs)
+        self.contained_step = np.full(num_envs, -1, np.int64)
         self.n_done = 0
 
     def step(self, core: FireCore, actions: np.ndarray) -> np.ndarray:
@@ -158,6 +173,7 @@ class _Recorder:
             n_alive = alive0.sum(axis=1)
             r = (res.rewards * alive0).sum(axis=1) / np.maximum(n_alive, 1)
         self.running.add(running, r, res.died.any(axis=1))
+        self.contained_step[res.newly_contained] = self.running.length[res.newly_contained]
         self.log.total_steps += int(running.sum())
         idx = np.flatnonzero(res.terminated | res.truncated)
         if len(idx):
@@ -166,8 +182,11 @@ class _Recorder:
             log.lengths[j] = self.running.length[idx]
             log.died[j] = self.running.died[idx]
             log.contained[j] = core.contained[idx]
+            log.contained_step[j] = self.contained_step[idx]
+            log.undamaged[j] = core.undamaged_fraction[idx]
             self.n_done += len(idx)
             self.running.clear(idx)
+            self.contained_step[idx] = -1
         return idx
 
     def result(self, wall_s: float) -> EpisodeLog:

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.agents.rollout import EpisodeLog, run_episodes
+from baselines.agents.rollout import EpisodeLog, Policy, run_episodes
 from ffire_marl.config import FireConfig
 from ffire_marl.core import ACTION_DELTAS, PLANE_BURNING, PLANE_SELF
 
@@ -182,8 +182,10 @@ class ClockwiseAgent:
 
 
 def run_baseline(config: FireConfig, episodes: int, *, seed: int = 0, num_envs: int = 256,
-                 progress: bool = False) -> EpisodeLog:
-    """``episodes`` whole episodes of the clockwise policy under ``config``: env b of
-    the batch is seeded ``seed + b`` and the policy ``seed``."""
-    return run_episodes(ClockwisePolicy(config, seed), config, episodes, num_envs=num_envs,
-                        seed=seed, progress=progress, desc="baseline")
+                 progress: bool = False, policy: Policy | None = None) -> EpisodeLog:
+    """``episodes`` whole episodes of ``policy`` (default: the clockwise policy seeded
+    ``seed``) under ``config``: env b of the batch is seeded ``seed + b``."""
+    if policy is None:
+        policy = ClockwisePolicy(config, seed)
+    return run_episodes(policy, config, episodes, num_envs=num_envs, seed=seed,
+                        progress=progress, desc="baseline")

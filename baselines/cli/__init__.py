@@ -14,7 +14,7 @@ import sys
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "show": ("baselines.cli.show", "run one short scripted episode, print it and save it as a GIF"),
-    "baseline": ("baselines.cli.baseline", "evaluate the clockwise scripted agent"),
+    "baseline": ("baselines.cli.baseline", "evaluate the clockwise scripted agent or the team heuristic"),
     "demos": ("baselines.cli.demos", "generate demonstration episodes to a .npz file"),
     "train": ("baselines.cli.train", "train one of the four value-based learners over several seeds"),
     "evaluate": ("baselines.cli.evaluate", "evaluate the greedy policy of a training checkpoint"),

@@ -1,10 +1,14 @@
-"""``ffire baseline``: the clockwise scripted agent's statistics.
+"""``ffire baseline``: a scripted policy's statistics.
 
-The scripted policy runs until each episode ends (it does not stop at containment),
-batched over ``--num-envs`` environments; env b is seeded ``seed + b`` and the policy
-with ``seed``. Prints mean return with std and standard error, min/max, death rate,
-containment rate, mean length and steps/s; ``--json`` prints one JSON object instead;
-``--out`` writes every episode as CSV.
+``--policy clockwise`` (the default) is the paper's clockwise agent, every bulldozer on
+its own; ``--policy team`` the team heuristic (``baselines/agents/team.py``). The policy
+runs until each episode ends (it does not stop at containment), batched over
+``--num-envs`` environments; env b is seeded ``seed + b`` and the clockwise policy with
+``seed`` (the team heuristic draws no random numbers). Prints mean return with std and
+standard error, min/max, death rate, containment rate, mean length and steps/s;
+``--extra-stats`` adds the mean step that paid the containment reward and the forest
+saved (the undamaged fraction at the episode's end); ``--json`` prints one JSON object
+instead; ``--out`` writes every episode as CSV.
 """
 
 from __future__ import annotations
@@ -14,11 +18,18 @@ import json
 import sys
 
 from baselines.agents.scripted import run_baseline
+from baselines.agents.team import TeamPolicy
 from baselines.cli.options import (add_config_arguments, config_from_args, format_summary,
                                    json_safe, positive_int)
 
+POLICIES = ("clockwise", "team")
+TITLES = {"clockwise": "clockwise baseline", "team": "team heuristic"}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", choices=POLICIES, default="clockwise",
+                        help="'clockwise': the paper's agent, each bulldozer on its own "
+                             "(default); 'team': the bulldozers share one ring around the fire")
     parser.add_argument("--episodes", type=positive_int, default=10000,
                         help="episodes to run (default 10000)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -28,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print one JSON object (the summary and the config) to stdout")
     parser.add_argument("--out", metavar="FILE.csv", default=None,
                         help="write every episode (episode,return,length,died,contained)")
+    parser.add_argument("--extra-stats", action="store_true",
+                        help="also report the mean step that paid the containment reward "
+                             "and the forest saved (undamaged fraction at the end)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     add_config_arguments(parser)
 
@@ -38,19 +52,33 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"ffire baseline: error: {e}", file=sys.stderr)
         return 2
+    policy = TeamPolicy(config) if args.policy == "team" else None
     log = run_baseline(config, args.episodes, seed=args.seed, num_envs=args.num_envs,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, policy=policy)
     s = log.summary()
+    extra = log.outcomes() if args.extra_stats else {}
     if args.out:
         log.to_csv(args.out)
     if args.json:
-        out = dict(json_safe(s), seed=args.seed, num_envs=args.num_envs, config=config.to_dict())
+        out = dict(json_safe(s), **json_safe(extra), seed=args.seed, num_envs=args.num_envs,
+                   config=config.to_dict())
+        if args.policy != "clockwise":
+            out["policy"] = args.policy
         if args.out:
             out["out"] = str(args.out)
         print(json.dumps(out))
     else:
-        print(format_summary(s, config))
+        print(format_summary(s, config, TITLES[args.policy]))
+        if extra:
+            print(format_extra(extra))
         if args.out:
             print(f"  episodes written to {args.out}")
     sys.stdout.flush()
     return 0
+
+
+def format_extra(extra: dict) -> str:
+    """The printed lines of :meth:`EpisodeLog.outcomes`."""
+    return (f"  contained after  {extra['mean_steps_to_containment']:9.1f} steps "
+            f"(mean over contained episodes)\n"
+            f"  forest saved     {extra['forest_saved']:9.2%}")

@@ -24,8 +24,8 @@ import torch
 
 from baselines.agents.demos import load_demos
 from baselines.cli.options import add_config_arguments, given_fire_flags, int_at_least, positive_int
-from baselines.learning.config import (ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES, REPLAY_MODES,
-                                       TARGET_MODES, TARGET_UNITS, LearnerConfig)
+from baselines.learning.config import (ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES, NETS,
+                                       REPLAY_MODES, TARGET_MODES, TARGET_UNITS, LearnerConfig)
 from baselines.runs.checkpoint import write_json_atomic
 from baselines.runs.folder import (CONFIG, EPISODES, TrainError, config_diff, identity,
                                    read_run_config, run_config, sha256_file)
@@ -34,7 +34,7 @@ from ffire_marl.config import PRESETS, FireConfig
 
 LEARNER_FLAGS = ("target_update_unit", "target_mode", "epsilon_schedule", "epsilon_lag", "replay_mode",
                  "replay_capacity", "adam_formula", "lr", "gamma", "batch_size",
-                 "target_update", "hidden")
+                 "target_update", "hidden", "net")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,7 +81,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma", type=float, default=None, help="discount (default 0.999)")
     g.add_argument("--batch-size", type=positive_int, default=None, help="default 32")
     g.add_argument("--target-update", type=positive_int, default=None, help="default 20")
-    g.add_argument("--hidden", type=positive_int, default=None, help="hidden units (default 50)")
+    g.add_argument("--hidden", type=positive_int, default=None,
+                   help="hidden units of the MLP (default 50)")
+    g.add_argument("--net", choices=NETS, default=None,
+                   help="value network: 'mlp' (default, the paper's) or 'cnn' (two 3x3 "
+                        "convolutions, global average pooling, the same heads)")
     # no preset default: --resume must tell a preset given from one not given
     add_config_arguments(parser, multi_agent=False, preset_default=None)
 

@@ -16,7 +16,7 @@ from baselines.agents.greedy import GreedyPolicy
 from baselines.agents.rollout import run_episodes
 from baselines.experiments.statistics import seed_stats
 from baselines.learning.config import LearnerConfig
-from baselines.learning.networks import StackedMLP
+from baselines.learning.learner import build_net
 from baselines.runs.checkpoint import load_checkpoint
 from baselines.runs.folder import CHECKPOINT, read_run_config, worker_dir, worker_seeds
 from ffire_marl.config import FireConfig
@@ -40,8 +40,7 @@ class TrainedRuns:
             rows.append(torch.as_tensor(state["trainer"]["learner"]["online"]))
         self.params = torch.cat(rows, dim=0)
         D = self.fire.n_planes * self.fire.grid_size ** 2
-        self.net = StackedMLP(len(self.seeds), D, hidden=lcfg.hidden,
-                              dueling=lcfg.head == "dueling")
+        self.net = build_net(lcfg, len(self.seeds), D, self.fire.n_planes)
 
     def policy(self, r: int) -> GreedyPolicy:
         return GreedyPolicy(self.net.run_q_function(self.params, r))

@@ -19,6 +19,7 @@ ALGOS: dict[str, tuple[str, str]] = {
 }
 TARGET_RULES = ("q", "sarsa")
 HEADS = ("plain", "dueling")
+NETS = ("mlp", "cnn")
 TARGET_MODES = ("full", "masked")
 TARGET_UNITS = ("steps", "episodes")
 EPSILON_SCHEDULES = {
@@ -38,8 +39,11 @@ class LearnerConfig:
     """'q': r + γ max_a' Q_target(s', a');  'sarsa': r + γ Q_target(s', a'), a' stored."""
     head: str = "plain"
     """'plain' MLP or 'dueling' (value and advantage streams, Q = V + A − mean A)."""
+    net: str = "mlp"
+    """'mlp': the paper's MLP; 'cnn': two 3x3 convolutions, global average pooling, then
+    the head (baselines/learning/cnn.py)."""
     hidden: int = 50
-    """Sigmoid units per hidden layer (per stream for the dueling head)."""
+    """Sigmoid units per hidden layer (per stream for the dueling head); the MLP's only."""
     lr: float = 0.005
     """Adam learning rate (Table I: alpha)."""
     adam_beta1: float = 0.9
@@ -79,7 +83,7 @@ class LearnerConfig:
         self.validate()
 
     def validate(self) -> None:
-        choices = dict(target_rule=TARGET_RULES, head=HEADS, target_mode=TARGET_MODES,
+        choices = dict(target_rule=TARGET_RULES, head=HEADS, net=NETS, target_mode=TARGET_MODES,
                        target_update_unit=TARGET_UNITS, epsilon_schedule=tuple(EPSILON_SCHEDULES),
                        adam_formula=ADAM_FORMULAS, replay_mode=REPLAY_MODES)
         for name, allowed in choices.items():

@@ -11,6 +11,11 @@ algorithm        target rule  head
 ``dueling-sarsa`` ``sarsa``   dueling
 =============== ============ ========
 
+The value network is ``config.net``'s: the paper's MLP
+(:mod:`baselines.learning.networks`) or a small CNN (:mod:`baselines.learning.cnn`);
+both keep a run's parameters in one row of a flat ``(R, P)`` tensor and hand back a
+flat gradient, so everything below is the same for either.
+
 Targets (computed by the *target* network, a copy of the online network refreshed
 every ``target_update`` environment steps):
 
@@ -48,6 +53,7 @@ import numpy as np
 import torch
 
 from baselines.learning.adam import StackedAdam
+from baselines.learning.cnn import StackedCNN
 from baselines.learning.config import LearnerConfig
 from baselines.learning.networks import StackedMLP
 from baselines.learning.replay import Batch
@@ -55,15 +61,37 @@ from ffire_marl.core import N_ACTIONS
 from ffire_marl.rng import derive_seed
 
 
+NET_NAMES = {"mlp": "an MLP", "cnn": "a CNN"}
+
+
+class LearnerStateError(ValueError):
+    """A saved learner state that does not fit this learner (another network)."""
+
+
+def build_net(config: LearnerConfig, n_runs: int, n_inputs: int,
+              n_planes: int | None = None) -> StackedMLP | StackedCNN:
+    """The stacked value network ``config.net`` names, for ``n_inputs`` = C·N·N inputs
+    (the CNN needs C, ``n_planes``, to see the planes in them)."""
+    dueling = config.head == "dueling"
+    if config.net == "cnn":
+        if n_planes is None:
+            raise ValueError("the CNN needs the number of observation planes (n_planes)")
+        return StackedCNN(n_runs, n_planes, N_ACTIONS, dueling=dueling, n_inputs=n_inputs)
+    return StackedMLP(n_runs, n_inputs, hidden=config.hidden, n_actions=N_ACTIONS,
+                      dueling=dueling)
+
+
 class StackedLearner:
     """Online + target networks, Adam and the TD targets for R stacked runs."""
 
     def __init__(self, config: LearnerConfig, n_runs: int, n_inputs: int,
-                 init_seeds: list | None = None, params: torch.Tensor | None = None):
+                 init_seeds: list | None = None, params: torch.Tensor | None = None,
+                 n_planes: int | None = None):
+        """``n_planes``: the observation planes C in the ``n_inputs`` = C·N·N inputs
+        (needed by the CNN only)."""
         self.config = config
         self.n_runs, self.n_inputs = n_runs, n_inputs
-        self.net = StackedMLP(n_runs, n_inputs, hidden=config.hidden, n_actions=N_ACTIONS,
-                              dueling=config.head == "dueling")
+        self.net = build_net(config, n_runs, n_inputs, n_planes)
         if params is None:
             if init_seeds is None:
                 init_seeds = list(range(n_runs))
@@ -144,10 +172,20 @@ class StackedLearner:
 
     # -- state -----------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return dict(online=self.online.clone(), target=self.target.clone(),
+        return dict(net=self.config.net, online=self.online.clone(), target=self.target.clone(),
                     adam=self.adam.state_dict(), target_refreshes=self.target_refreshes.copy())
 
     def load_state_dict(self, d: dict) -> None:
+        """Restore a :meth:`state_dict`; LearnerStateError if it holds another network."""
+        saved, mine = str(d.get("net", "mlp")), self.config.net  # states before the CNN: MLPs
+        if saved != mine:
+            raise LearnerStateError(
+                f"{NET_NAMES.get(saved, f'a {saved!r}')} checkpoint cannot be loaded as "
+                f"{NET_NAMES[mine]} (the checkpoint's net is {saved!r}, this learner's {mine!r})")
+        shape = tuple(torch.as_tensor(d["online"]).shape)
+        if shape != tuple(self.online.shape):
+            raise LearnerStateError(f"the saved {saved.upper()} parameters have shape {shape}, "
+                                    f"this learner's {tuple(self.online.shape)}")
         self.online.copy_(d["online"])
         self.target.copy_(d["target"])
         self.adam.load_state_dict(d["adam"])

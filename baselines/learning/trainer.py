@@ -89,7 +89,8 @@ class Trainer:
         self.core = FireCore(fire, num_envs=R)
         self.core.seed_each([stream_seed(s, Stream.ENV) for s in self.seeds])
         self.learner = StackedLearner(learner, R, self.D,
-                                      init_seeds=[stream_words(s, Stream.INIT) for s in self.seeds])
+                                      init_seeds=[stream_words(s, Stream.INIT) for s in self.seeds],
+                                      n_planes=C)
         self.replay = StackedReplay(R, self.D, learner.replay_capacity, learner.replay_mode)
         self.streams = RunStreams([stream_words(s, Stream.AGENT) for s in self.seeds])
         self.batch = Batch(R, learner.batch_size, self.D)
@@ -225,6 +226,10 @@ class Trainer:
     def load_state_dict(self, d: dict) -> None:
         if list(d["seeds"]) != self.seeds or int(d["episodes"]) != self.episodes:
             raise TrainerError("the state was saved for other seeds or episode count")
+        try:  # first: nothing is restored from a state that holds another network
+            self.learner.load_state_dict(d["learner"])
+        except ValueError as e:  # a CNN checkpoint loaded as an MLP, ...
+            raise TrainerError(str(e)) from None
         self.iteration = int(d["iteration"])
         self.started = bool(d["started"])
         self.updates = int(d["updates"])
@@ -233,7 +238,6 @@ class Trainer:
         self.episode.ret[:], self.episode.length[:], self.episode.died[:] = (
             d["ep_return"], d["ep_len"], d["ep_died"])
         self._obs[:] = d["obs"]
-        self.learner.load_state_dict(d["learner"])
         self.replay.load_state_dict(d["replay"])
         self.streams.state[:] = d["streams"]
         try:
