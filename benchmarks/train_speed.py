@@ -16,10 +16,15 @@ Prints, never asserts. Measures, in this process with 1 torch thread:
    in one process, in env steps/s, and from it an *extrapolated* wall time of one setting
    (10 seeds x 10,000 episodes, 10x10) for 1 and 2 worker processes, given a mean
    episode length (measured from ``--from-run DIR/episodes.csv`` when given). A
-   setting actually run with ``ffire train`` reports its own wall time.
+   setting actually run with ``ffire train`` reports its own wall time;
+5. the cost of training through the vector env (``--only-adapter`` alone): the same
+   training steps of 10 stacked runs through ``ForestFireVectorEnv`` and through a
+   trainer that calls its ``FireCore`` directly (observations written in place, as the
+   loop did before the vector env), alternately, best of 5; the extra time as a share
+   of the direct loop's (k = 1, and k = 2).
 
     python benchmarks/train_speed.py [--algo dueling-sarsa] [--seconds 3] [--from-run DIR]
-                                     [--only-cnn]
+                                     [--only-cnn] [--only-adapter]
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ import torch
 from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import StackedLearner
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
-from baselines.learning.trainer import Trainer
+from baselines.learning.trainer import EnvStep, Trainer
 from ffire_marl.config import FireConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -255,6 +260,49 @@ def print_cnn(algo: str, seconds: float, R: int = 10) -> None:
           f"{stacked * flops / 1e9:.1f} GFLOP/s stacked, {loop * flops / 1e9:.1f} GFLOP/s looped")
 
 
+class DirectTrainer(Trainer):
+    """The trainer with its env step done on the core directly: the reference for the
+    vector env's cost (the results are the same, bit for bit)."""
+
+    def _env_step(self) -> EnvStep:
+        core, R, k = self.env.core, self.R, self.k
+        res = core.step(self.act)
+        if not hasattr(self, "_next"):
+            self._next = np.empty_like(self._obs)
+        core.observe(self._next)
+        term = res.terminated
+        return EnvStep(next_obs=self._next, rewards=res.rewards.astype(np.float32),
+                       team_reward=res.rewards.sum(axis=1), died=res.died,
+                       alive=core.alive.copy(), final=res.died | term[:, None],
+                       done=term | res.truncated, contained=core.contained.copy())
+
+
+def adapter_cost(algo: str, k: int, steps: int = 400, rounds: int = 5) -> tuple[float, float]:
+    """(through the vector env, direct) best seconds for ``steps`` training steps of 10
+    stacked runs after a warm-up of 300 steps, the two alternating."""
+    fire = FireConfig(n_bulldozers=k)
+    lcfg = LearnerConfig.for_algo(algo)
+    best = [math.inf, math.inf]
+    for _ in range(rounds):
+        for i, cls in enumerate((Trainer, DirectTrainer)):
+            tr = cls(fire, lcfg, list(range(10)), episodes=10**6, demos=None)
+            for _ in range(300):
+                tr.step()
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                tr.step()
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best[0], best[1]
+
+
+def print_adapter(algo: str) -> None:
+    for k in (1, 2):
+        via, direct = adapter_cost(algo, k)
+        print(f"  vector env vs direct core, 10 runs, k={k}: {via / 400 * 1e6:6.0f} vs "
+              f"{direct / 400 * 1e6:6.0f} us per training step: "
+              f"{(via - direct) / direct * 100:+5.1f} % of the training time")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algo", default="dueling-sarsa")
@@ -262,12 +310,17 @@ def main() -> None:
     ap.add_argument("--runs", default="1,10,40,240", help="stack sizes R")
     ap.add_argument("--from-run", default=None, help="an ffire train folder (mean episode length)")
     ap.add_argument("--only-cnn", action="store_true", help="measure the CNN value nets only")
+    ap.add_argument("--only-adapter", action="store_true",
+                    help="measure the vector env's cost in training only")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f"train_speed: algo {args.algo}, 10x10 (300 inputs), batch 32, 1 torch thread, "
           f"{args.seconds:.0f} s per measurement")
     if args.only_cnn:
         print_cnn(args.algo, args.seconds)
+        return
+    if args.only_adapter:
+        print_adapter(args.algo)
         return
     ref = reference_updates_per_s(args.algo, args.seconds)
     print(f"  reference nn.Module + optim.Adam (1 run): {ref:10.0f} updates/s")
@@ -291,6 +344,7 @@ def main() -> None:
     print(f"    1 process, 10 stacked runs : {total / sps10 / 60:6.1f} min")
     print(f"    2 workers x 5 stacked runs : {total / (2 * sps5) / 60:6.1f} min "
           f"(if the two processes do not slow each other down)")
+    print_adapter(args.algo)
 
 
 if __name__ == "__main__":

@@ -236,6 +236,18 @@ class ForestFireVectorEnv(VectorEnv):
             make_dead_inert(batch)
         return vector_info(batch, mask)
 
+    # -- state --------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything a checkpoint needs to continue exactly: the core and the fires
+        waiting for their autoreset."""
+        return {"core": self._core.state_dict(), "autoreset": self._autoreset.copy()}
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict` (``ValueError`` naming what does not fit)."""
+        self._core.load_state_dict(d["core"])
+        self._autoreset[:] = d.get("autoreset", False)
+        self._has_reset = True
+
     # -- render ---------------------------------------------------------------------------
     def render(self):
         mode = self.render_mode

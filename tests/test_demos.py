@@ -9,7 +9,8 @@ import pytest
 
 from baselines.agents.demos import Transitions, generate_demos, load_demos, read_metadata, save_demos
 from baselines.agents.scripted import allowed_actions
-from ffire_marl.config import FireConfig
+from baselines.agents.team import TeamPolicy
+from ffire_marl.config import SCENARIOS, FireConfig
 from ffire_marl.core import FireCore
 
 CFG = FireConfig(grid_size=10)
@@ -94,9 +95,9 @@ def test_invert_dug_plane_is_what_is_stored():
     assert tr.obs[0, 2, ys[0], xs[0]] == 0 and tr.obs[0, 2].sum() == 99
 
 
-def test_multi_bulldozer_and_bad_counts_refused():
-    with pytest.raises(ValueError, match="n_bulldozers"):
-        generate_demos(CFG.replace(n_bulldozers=2), 5)
+def test_bad_policy_and_counts_refused():
+    with pytest.raises(ValueError, match="policy"):
+        generate_demos(CFG, 5, policy="greedy")
     for n in (0, -3):
         with pytest.raises(ValueError, match="positive"):
             generate_demos(CFG, n)
@@ -200,3 +201,197 @@ def test_a_file_written_before_a_config_field_existed_loads(demos, tmp_path):
     np.savez(old, metadata=np.array(json.dumps(meta)), **arrays)
     with pytest.raises(ValueError, match="bogus_field"):
         load_demos(old, CFG)
+
+
+def test_single_bulldozer_transitions_name_bulldozer_zero(demos):
+    assert demos.policy == "clockwise" and not demos.keep_deaths
+    assert demos.agents.dtype == np.int64 and not demos.agents.any()
+    np.testing.assert_array_equal(demos.episode_steps, demos.episode_lengths)
+    assert demos.stats.steps == len(demos)
+
+
+def test_a_file_written_before_team_demonstrations_loads(demos, tmp_path):
+    # no agents / episode_steps arrays, no n_bulldozers / policy keys: a k = 1 clockwise file
+    path = save_demos(tmp_path / "d.npz", demos, CFG, seed=3)
+    arrays = dict(np.load(path))
+    meta = json.loads(str(arrays.pop("metadata")))
+    for k in ("n_bulldozers", "policy", "keep_deaths"):
+        del meta[k]
+    old = tmp_path / "old.npz"
+    np.savez(old, metadata=np.array(json.dumps(meta)),
+             **{k: v for k, v in arrays.items() if k not in ("agents", "episode_steps")})
+    back = load_demos(old, CFG)
+    assert back.policy == "clockwise" and not back.agents.any()
+    np.testing.assert_array_equal(back.episode_steps, demos.episode_lengths)
+
+
+# -- team demonstrations (k > 1) ----------------------------------------------------------
+CFG2 = FireConfig(grid_size=10, n_bulldozers=2)
+
+
+@pytest.fixture(scope="module")
+def team() -> Transitions:
+    return generate_demos(CFG2, 30, seed=1, num_envs=8)
+
+
+def steps_of(tr: Transitions, s: int, e: int) -> list[np.ndarray]:
+    """The transition indices of each env step of the episode [s, e): a new step starts
+    wherever the bulldozer index does not grow."""
+    new = np.flatnonzero(np.diff(tr.agents[s:e]) <= 0) + 1
+    return np.split(np.arange(s, e), new)
+
+
+def test_team_defaults_shapes_and_metadata(team, tmp_path):
+    T = len(team)
+    assert team.policy == "team" and team.n_episodes == 30
+    assert team.obs.shape == (T, 4, 10, 10) and team.next_obs.shape == (T, 4, 10, 10)
+    assert team.agents.dtype == np.int64 and set(np.unique(team.agents)) == {0, 1}
+    assert team.stats.steps == int(team.episode_steps.sum())
+    # no death is kept by default: every bulldozer has a transition on every step
+    np.testing.assert_array_equal(team.episode_lengths, 2 * team.episode_steps)
+    assert not team.dones.any()
+    meta = read_metadata(save_demos(tmp_path / "t.npz", team, CFG2, seed=1))
+    assert meta["n_bulldozers"] == 2 and meta["policy"] == "team" and not meta["keep_deaths"]
+    assert meta["config"]["n_bulldozers"] == 2 and meta["transitions"] == T
+
+
+def test_team_episodes_end_with_containment(team):
+    for ep, (s, e) in enumerate(episodes(team)):
+        steps = steps_of(team, s, e)
+        assert len(steps) == team.episode_steps[ep]
+        for idx in steps:  # bulldozers 0..k-1 in order, one reward for the team
+            np.testing.assert_array_equal(team.agents[idx], np.arange(len(idx)))
+            assert len(set(team.rewards[idx])) == 1
+        assert np.all(team.rewards[steps[-1]] == 1000.0)
+        assert np.all(team.rewards[s:steps[-1][0]] == -1.0)
+
+
+def test_team_transitions_chain_step_to_step(team):
+    """next_obs / next_actions of a bulldozer's transition are its obs / action one step
+    later: k transitions on, since every bulldozer is alive throughout."""
+    k = 2
+    for s, e in episodes(team):
+        np.testing.assert_array_equal(team.next_obs[s:e - k], team.obs[s + k:e])
+        np.testing.assert_array_equal(team.next_actions[s:e - k], team.actions[s + k:e])
+        # each bulldozer sees itself in plane 0 and the other in plane 3
+        for t in range(s, e):
+            assert team.obs[t, 0].sum() == 1 and team.obs[t, 3].sum() == 1
+
+
+def replay_team(cfg: FireConfig, seed: int, steps: int):
+    """``steps`` steps of env 0 (seeded ``seed``, as generate_demos seeds it) under the
+    team heuristic: yields (obs (k, C, N, N), actions, rewards, next obs, contained)."""
+    core, policy = FireCore(cfg, num_envs=1, seed=seed), TeamPolicy(cfg)
+    core.reset()
+    obs = core.observe()
+    for _ in range(steps):
+        act = policy(obs, core)
+        res = core.step(act)
+        nxt = core.observe()
+        yield obs[0], act[0], res.rewards[0].copy(), nxt[0], bool(res.newly_contained[0])
+        obs = nxt
+
+
+def test_team_transitions_are_the_cores_observations_and_rewards():
+    """Two episodes on one env, replayed through the core: the first episode's
+    transitions, bulldozer by bulldozer, are exactly what the core showed and paid."""
+    tr = generate_demos(CFG2, 2, seed=0, num_envs=1)
+    assert tr.stats.attempts == 2  # both attempts contained: episode 0 is env 0's first
+    n = int(tr.episode_steps[0])
+    for j, (obs, act, rew, nxt, contained) in enumerate(replay_team(CFG2, 0, n)):
+        for i in range(2):
+            t = 2 * j + i
+            assert tr.agents[t] == i and tr.actions[t] == act[i]
+            assert tr.rewards[t] == np.float32(rew[i]) and not tr.dones[t]
+            np.testing.assert_array_equal(tr.obs[t], obs[i])
+            np.testing.assert_array_equal(tr.next_obs[t], nxt[i])
+        assert contained == (j == n - 1)
+    # the cut step's next actions: the heuristic's on s' (idle: the fire is contained)
+    core, policy = FireCore(CFG2, num_envs=1, seed=0), TeamPolicy(CFG2)
+    core.reset()
+    for _, act, _, _, _ in replay_team(CFG2, 0, n):
+        core.step(act[None])
+    np.testing.assert_array_equal(tr.next_actions[2 * n - 2:2 * n],
+                                  policy(core.observe(), core)[0])
+
+
+def test_team_deterministic_and_clockwise_selectable(team):
+    again = generate_demos(CFG2, 30, seed=1, num_envs=8)
+    for f in ("obs", "actions", "rewards", "next_obs", "next_actions", "dones",
+              "episode_lengths", "agents", "episode_steps"):
+        np.testing.assert_array_equal(getattr(again, f), getattr(team, f))
+    cw = generate_demos(CFG2, 5, seed=1, num_envs=8, policy="clockwise")
+    assert cw.policy == "clockwise"
+    for s, e in episodes(cw):
+        # k clockwise agents, each on its own: each action is one its quadrant allows
+        for t in range(s, e):
+            ys, xs = np.nonzero(cw.obs[t, 0])
+            assert cw.actions[t] in allowed_actions(xs[0], ys[0], CFG2.fire_origin[0])
+
+
+DEATHS = FireConfig(grid_size=14, n_bulldozers=3, wind_speed=0.8, diagonal_spread=True,
+                    heat_potential=0.5)
+"""A fast windy fire on which k clockwise agents sometimes die before containment."""
+
+
+def test_keep_deaths_death_transition_is_terminal_and_last():
+    tr = generate_demos(DEATHS, 200, seed=1, num_envs=64, policy="clockwise", keep_deaths=True)
+    assert tr.keep_deaths and tr.dones.sum() >= 1
+    for ep, (s, e) in enumerate(episodes(tr)):
+        steps = steps_of(tr, s, e)
+        assert len(steps) == tr.episode_steps[ep]
+        alive = set(range(3))
+        for idx in steps:  # the bulldozers alive at the step's start, in order
+            assert list(tr.agents[idx]) == sorted(alive)
+            for t in idx:
+                if tr.dones[t]:  # died: it is off plane 0 in s', and gone afterwards
+                    assert tr.next_obs[t, 0].sum() == 0
+                    alive.discard(int(tr.agents[t]))
+        assert sum(len(idx) for idx in steps) == tr.episode_lengths[ep]
+        assert alive and not tr.dones[steps[-1]].all()  # the survivors contained the fire
+        assert tr.rewards[steps[-1][0]] == 1000.0
+    # by default, no kept episode holds a death
+    assert not generate_demos(DEATHS, 50, seed=1, num_envs=64, policy="clockwise").dones.any()
+
+
+@pytest.mark.parametrize("change,message", [
+    (dict(n_bulldozers=1), "n_bulldozers=2, this run has 1"),
+    (dict(n_bulldozers=3), "n_bulldozers=2, this run has 3"),
+    (dict(grid_size=14), "grid_size=10, this run has 14"),
+    (SCENARIOS["windy"], "wind_direction=0.0, this run has 90.0; wind_speed=0.0, this run has 0.8"),
+])
+def test_team_file_of_another_config_refused(team, tmp_path, change, message):
+    path = save_demos(tmp_path / "t.npz", team, CFG2, seed=1)
+    back = load_demos(path, CFG2)
+    for f in ("obs", "actions", "agents", "episode_steps", "episode_lengths"):
+        np.testing.assert_array_equal(getattr(back, f), getattr(team, f))
+    assert back.policy == "team"
+    with pytest.raises(ValueError, match=message):
+        load_demos(path, CFG2.replace(**change))
+
+
+def test_team_file_without_agents_refused(team, tmp_path):
+    path = save_demos(tmp_path / "t.npz", team, CFG2, seed=1)
+    arrays = dict(np.load(path))
+    del arrays["agents"]
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(ValueError, match="agents"):
+        load_demos(bad, CFG2)
+
+
+def test_cli_team_demos(tmp_path, capsys):
+    from baselines.cli import main
+
+    out = tmp_path / "team.npz"
+    assert main(["demos", "--grid-size", "10", "--n-bulldozers", "2", "--episodes", "3",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "3 episodes" in text and "team policy, 2 bulldozer(s)" in text
+    meta = read_metadata(out)
+    assert meta["n_bulldozers"] == 2 and meta["policy"] == "team" and meta["count"] == 3
+    tr = load_demos(out, CFG2)
+    np.testing.assert_array_equal(tr.episode_lengths, 2 * tr.episode_steps)
+    assert main(["demos", "--grid-size", "10", "--n-bulldozers", "2", "--count", "2",
+                 "--policy", "clockwise", "--out", str(out)]) == 0
+    assert read_metadata(out)["policy"] == "clockwise"

@@ -87,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="value network: 'mlp' (default, the paper's) or 'cnn' (two 3x3 "
                         "convolutions, global average pooling, the same heads)")
     # no preset default: --resume must tell a preset given from one not given
-    add_config_arguments(parser, multi_agent=False, preset_default=None)
+    add_config_arguments(parser, preset_default=None)
 
 
 # --------------------------------------------------------------------------------------
@@ -99,10 +99,7 @@ def _fire(args, base: dict | None) -> FireConfig:
     if args.preset is not None:
         fire.update(PRESETS[args.preset])
     fire.update(given_fire_flags(args))
-    fire = FireConfig.from_dict(fire)
-    if fire.n_bulldozers != 1:
-        raise TrainError("the learners are single-agent (n_bulldozers must be 1)")
-    return fire
+    return FireConfig.from_dict(fire)
 
 
 def _learner(args, base: dict | None) -> LearnerConfig:

@@ -1,20 +1,32 @@
 """Train one of the four learners over R seeds at once: :class:`Trainer`.
 
-The R runs of a setting are stacked: one ``FireCore`` with R environments (env r is
-run r's), one stacked network/target/Adam (:mod:`baselines.learner`), one stacked
-replay (:mod:`baselines.replay`, one buffer per run) and one random stream per run. All
-runs step together; a run whose episode ends is reset alone, and a run that has played
-all its episodes stops (stops stepping, training and drawing random numbers) while the
-others go on. Every run draws only from its own streams, all derived from its seed, so
-run r's episodes do not depend on which other runs share the stack.
+The R runs of a setting are stacked: one vector env with a fire per run (run r's), one
+stacked network/target/Adam (:mod:`baselines.learning.learner`), one stacked replay
+(:mod:`baselines.learning.replay`, one buffer per run) and one random stream per run.
+All runs step together; a run whose episode ends is reset alone, and a run that has
+played all its episodes stops training and drawing random numbers while the others go
+on (its fire is still reset and stepped, unrecorded, so that the env never steps a
+finished sub-env). Every run draws only from its own streams, all derived from its
+seed, so run r's episodes do not depend on which other runs share the stack.
 
-Per step, for every playing run: act (ε-greedy, batched over runs) -> env step ->
-(SARSA: choose a' in s' now, with the same ε-greedy policy; it is the action taken
-next) -> store (s, a, r, s', a', terminal) -> one minibatch update once the run's buffer
-holds more than ``batch_size`` transitions -> target refresh every 20 steps.
+The env is a Gymnasium vector env with one sub-env per bulldozer (by default
+:class:`ffire_marl.vector_env.ForestFireVectorEnv`, autoreset ``Disabled``; any env
+that passes :func:`check_env` will do). With k bulldozers the run's one network is
+shared by them: each acts on its own observation, and each living bulldozer's
+transition goes into the run's replay, bulldozer by bulldozer; a dead bulldozer's last
+transition is terminal, and it stores nothing until the episode ends. The reward is the
+one the env pays each bulldozer (the team's, by default). An episode's return is the sum
+of all its bulldozers' rewards (at k = 1, the paper's return).
+
+Per step, for every playing run: act (ε-greedy, batched over runs and bulldozers) ->
+env step -> (SARSA: choose a' in s' now, with the same ε-greedy policy; it is the action
+taken next) -> store (s, a, r, s', a', terminal) per living bulldozer -> **one**
+minibatch update once the run's buffer holds more than ``batch_size`` transitions
+(whatever k: k bulldozers fill the buffer k times as fast for the same updates) ->
+target refresh every 20 steps. At k = 1 this is the paper's loop, bit for bit.
 
 Demonstrations: with ``--demos K`` each run generates its own K successful scripted
-episodes (``baselines.demos.generate_demos``, seeded from the run seed), as the
+episodes (``baselines.agents.demos.generate_demos``, seeded from the run seed), as the
 authors' runs each collected their own; ``--demos-file F`` loads one file and prefills
 every run with the same transitions.
 
@@ -27,10 +39,13 @@ Processes, checkpoints and the run folder: :mod:`baselines.runs`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 import torch
+from gymnasium.spaces import Discrete
+from gymnasium.vector import AutoresetMode
 
 from baselines.agents.demos import generate_demos
 from baselines.agents.rollout import RunningEpisodes
@@ -38,8 +53,9 @@ from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import StackedLearner
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
 from ffire_marl.config import FireConfig
-from ffire_marl.core import N_ACTIONS, FireCore
+from ffire_marl.core import N_ACTIONS
 from ffire_marl.rng import derive_seed
+from ffire_marl.vector_env import ForestFireVectorEnv
 
 
 class Stream(IntEnum):
@@ -63,7 +79,7 @@ def stream_seed(seed: int, stream: Stream) -> int:
 
 
 class TrainerError(ValueError):
-    """A trainer that cannot be built (bad seeds, a multi-bulldozer config) or a state
+    """A trainer that cannot be built (bad seeds, an env it cannot train on) or a state
     that does not fit it."""
 
 
@@ -71,23 +87,24 @@ class Trainer:
     """R stacked runs of one learner configuration; see the module docstring."""
 
     def __init__(self, fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
-                 demos=None):
+                 demos=None, env=None):
         """``demos``: None, an int (episodes generated per run), or a Transitions object
-        (the same transitions prefilled into every run)."""
-        if fire.n_bulldozers != 1:
-            raise TrainerError("the learners are single-agent: n_bulldozers must be 1")
+        (the same transitions prefilled into every run). ``env``: the vector env to train
+        on (default: a :class:`ForestFireVectorEnv` of ``fire`` with one fire per run); see
+        :func:`check_env` for what another env must offer."""
         self.fire, self.lcfg = fire, learner
         self.seeds = [int(s) for s in seeds]
         self.R = R = len(self.seeds)
         if R < 1:
             raise TrainerError("at least one seed is needed")
         self.episodes = int(episodes)
+        self.env = env if env is not None else ForestFireVectorEnv(
+            R, config=fire, autoreset_mode="Disabled")
+        self.k = k = check_env(self.env, R)
         N, C = fire.grid_size, fire.n_planes
         self.D = C * N * N
         self.sarsa = learner.target_rule == "sarsa"
 
-        self.core = FireCore(fire, num_envs=R)
-        self.core.seed_each([stream_seed(s, Stream.ENV) for s in self.seeds])
         self.learner = StackedLearner(learner, R, self.D,
                                       init_seeds=[stream_words(s, Stream.INIT) for s in self.seeds],
                                       n_planes=C)
@@ -100,13 +117,13 @@ class Trainer:
         self.episodes_done = np.zeros(R, np.int64)
         self.env_steps = np.zeros(R, np.int64)
         self.episode = RunningEpisodes(R)
-        self.act = np.zeros(R, np.int64)
+        self.act = np.zeros((R, k), np.int64)
+        self.alive = np.ones((R, k), np.bool_)
         self.started = False
         self.updates = 0
-        self._obs = np.zeros((R, 1, C, N, N), np.int8)
-        self._next_obs = np.zeros((R, 1, C, N, N), np.int8)
-        self._a2 = np.zeros(R, np.int64)
-        self._x = torch.zeros(R, 1, self.D)
+        self._obs = np.zeros((R, k, C, N, N), np.int8)
+        self._a2 = np.zeros((R, k), np.int64)
+        self._x = torch.zeros(R, k, self.D)
 
     def _prefill(self, demos) -> None:
         self.demo_transitions = np.zeros(self.R, np.int64)
@@ -127,16 +144,23 @@ class Trainer:
 
     # -- acting ----------------------------------------------------------------------------
     def _select(self, obs: np.ndarray, mask: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """ε-greedy actions of the runs in ``mask`` for observations ``obs`` (R,1,C,N,N)."""
-        self._x.copy_(torch.from_numpy(obs.reshape(self.R, 1, self.D)))
-        greedy = self.learner.greedy(self._x)[:, 0]
+        """ε-greedy actions of the bulldozers in ``mask`` (R, k) for observations ``obs``
+        (R, k, C, N, N): one forward pass, then each run's stream draws bulldozer by
+        bulldozer."""
+        self._x.copy_(torch.from_numpy(obs.reshape(self.R, self.k, self.D)))
+        greedy = self.learner.greedy(self._x)
         eps = self.lcfg.epsilon(self.episodes_done)
-        return self.streams.eps_greedy(greedy, eps, mask, out, N_ACTIONS)
+        for i in range(self.k):
+            col = np.ascontiguousarray(out[:, i])
+            self.streams.eps_greedy(np.ascontiguousarray(greedy[:, i]), eps,
+                                    np.ascontiguousarray(mask[:, i]), col, N_ACTIONS)
+            out[:, i] = col
+        return out
 
     def start(self) -> None:
-        self.core.reset()
-        self.core.observe(self._obs)
-        self._select(self._obs, self.active, self.act)
+        obs, _ = self.env.reset(seed=[stream_seed(s, Stream.ENV) for s in self.seeds])
+        self._obs[:] = obs.reshape(self._obs.shape)
+        self._select(self._obs, self.active[:, None] & self.alive, self.act)
         self.started = True
 
     @property
@@ -152,22 +176,40 @@ class Trainer:
         as (run, episode, return, length, died, contained)."""
         if not self.started:
             self.start()
-        cfg = self.lcfg
         active = self.active
-        core = self.core
-        res = core.step(self.act.reshape(self.R, 1))
-        rew = res.rewards[:, 0]
-        self.episode.add(active, rew, res.died[:, 0])
+        acting = active[:, None] & self.alive  # (R, k): bulldozers whose step is a transition
+        out = self._env_step()
+        self.episode.add(active, out.team_reward, out.died.any(axis=1))
         self.env_steps[active] += 1
-        core.observe(self._next_obs)
-        term = res.terminated
-        done = term | res.truncated
         a2 = self._a2
         a2[:] = 0
         if self.sarsa:  # a' is chosen now (before this step's update), as the authors did
-            self._select(self._next_obs, active & ~term, a2)
-        self.replay.add(active, self._obs, self.act, rew.astype(np.float32), self._next_obs,
-                        a2, term)
+            self._select(out.next_obs, acting & ~out.final, a2)
+        for i in range(self.k):  # one transition per acting bulldozer, bulldozer by bulldozer
+            self.replay.add(acting[:, i], self._obs[:, i], self.act[:, i], out.rewards[:, i],
+                            out.next_obs[:, i], a2[:, i], out.final[:, i])
+        self._train(active)
+        ended = self._end_episodes(active, out)
+        self.iteration += 1
+        return ended
+
+    def _env_step(self) -> "EnvStep":
+        R, k = self.R, self.k
+        obs, rew, term, trunc, info = self.env.step(self.act.reshape(R * k))
+        died = np.asarray(info["died"], np.bool_).reshape(R, k)
+        alive = (np.asarray(info["alive"], np.bool_).reshape(R, k) if "alive" in info
+                 else ~died)  # a one-bulldozer env without the key: alive until it dies
+        rewards = np.asarray(rew).reshape(R, k).astype(np.float32)
+        terminated = np.asarray(term, np.bool_).reshape(R, k)[:, 0]
+        truncated = np.asarray(trunc, np.bool_).reshape(R, k)[:, 0]
+        contained = np.asarray(info.get("contained", np.zeros(R * k)), np.bool_).reshape(R, k)[:, 0]
+        return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rewards,
+                       team_reward=np.asarray(rew, np.float64).reshape(R, k).sum(axis=1),
+                       died=died, alive=alive, final=died | terminated[:, None],
+                       done=terminated | truncated, contained=contained)
+
+    def _train(self, active: np.ndarray) -> None:
+        cfg = self.lcfg
         train = active & (self.replay.sizes() > cfg.batch_size)
         if train.any():
             self.replay.sample_into(self.streams, train, self.batch)
@@ -178,13 +220,15 @@ class Trainer:
             if refresh.any():
                 self.learner.refresh_target(refresh)
 
-        ended_runs = np.flatnonzero(active & done)
-        ended = []
-        for r in ended_runs:
-            ended.append((int(r), int(self.episodes_done[r]), float(self.episode.ret[r]),
-                          int(self.episode.length[r]), bool(self.episode.died[r]),
-                          bool(core.contained[r])))
-        reset = np.zeros(self.R, np.bool_)
+    def _end_episodes(self, active: np.ndarray, out: "EnvStep") -> list[tuple]:
+        """Log the episodes that ended, reset the runs that have episodes left, and
+        choose every playing bulldozer's next action."""
+        cfg = self.lcfg
+        ended_runs = np.flatnonzero(active & out.done)
+        ended = [(int(r), int(self.episodes_done[r]), float(self.episode.ret[r]),
+                  int(self.episode.length[r]), bool(self.episode.died[r]), bool(out.contained[r]))
+                 for r in ended_runs]
+        self._obs, self.alive = out.next_obs.copy(), out.alive.copy()
         if len(ended_runs):
             self.episodes_done[ended_runs] += 1
             self.episode.clear(ended_runs)
@@ -193,39 +237,47 @@ class Trainer:
                 refresh[ended_runs] = self.episodes_done[ended_runs] % cfg.target_update == 0
                 if refresh.any():
                     self.learner.refresh_target(refresh)
-            reset[ended_runs] = self.episodes_done[ended_runs] < self.episodes
-            if reset.any():
-                core.reset(reset)
-            core.observe(self._obs)
-        else:
-            self._obs, self._next_obs = self._next_obs, self._obs
-        playing = self.active
+        # every ended episode is reset, a finished run's too: a vector env without
+        # autoreset must not step a finished sub-env (a finished run's play is not stored)
+        if out.done.any():
+            obs, _ = self.env.reset(options={"reset_mask": out.done.copy()})
+            self._obs[out.done] = obs.reshape(self._obs.shape)[out.done]
+            self.alive[out.done] = True
+        reset = out.done & self.active
+        playing = self.active[:, None] & self.alive
         if self.sarsa:
-            self.act[:] = a2
+            self.act[:] = self._a2
             if reset.any():
-                self._select(self._obs, reset, self.act)
+                self._select(self._obs, reset[:, None] & self.alive, self.act)
         else:
             self._select(self._obs, playing, self.act)
-        self.iteration += 1
         return ended
 
     # -- state -----------------------------------------------------------------------------
     def state_dict(self) -> dict:
+        if not hasattr(self.env, "state_dict"):
+            raise TrainerError(f"{type(self.env).__name__} has no state_dict(): a run on it "
+                               "cannot be checkpointed")
         return dict(
             seeds=list(self.seeds), episodes=self.episodes, iteration=self.iteration,
             started=self.started, updates=self.updates,
             episodes_done=self.episodes_done.copy(), env_steps=self.env_steps.copy(),
             ep_return=self.episode.ret.copy(), ep_len=self.episode.length.copy(),
-            ep_died=self.episode.died.copy(), act=self.act.copy(), obs=self._obs.copy(),
+            ep_died=self.episode.died.copy(), act=self.act.reshape(-1).copy(),
+            alive=self.alive.copy(), obs=self._obs.copy(),
             demo_transitions=self.demo_transitions.copy(),
             learner=self.learner.state_dict(), replay=self.replay.state_dict(),
             streams=self.streams.state.copy(),
-            core=self.core.state_dict(),
+            env=self.env.state_dict(),
         )
 
     def load_state_dict(self, d: dict) -> None:
         if list(d["seeds"]) != self.seeds or int(d["episodes"]) != self.episodes:
             raise TrainerError("the state was saved for other seeds or episode count")
+        if np.shape(d["obs"]) != self._obs.shape:
+            raise TrainerError(f"the state was saved for observations of shape "
+                               f"{np.shape(d['obs'])}, this trainer's are {self._obs.shape} "
+                               "(another grid, planes or number of bulldozers)")
         try:  # first: nothing is restored from a state that holds another network
             self.learner.load_state_dict(d["learner"])
         except ValueError as e:  # a CNN checkpoint loaded as an MLP, ...
@@ -233,14 +285,51 @@ class Trainer:
         self.iteration = int(d["iteration"])
         self.started = bool(d["started"])
         self.updates = int(d["updates"])
-        for k in ("episodes_done", "env_steps", "act", "demo_transitions"):
+        for k in ("episodes_done", "env_steps", "demo_transitions"):
             getattr(self, k)[:] = d[k]
+        self.act[:] = np.asarray(d["act"]).reshape(self.act.shape)
+        self.alive[:] = d.get("alive", True)  # states before k > 1: alive within an episode
         self.episode.ret[:], self.episode.length[:], self.episode.died[:] = (
             d["ep_return"], d["ep_len"], d["ep_died"])
         self._obs[:] = d["obs"]
         self.replay.load_state_dict(d["replay"])
         self.streams.state[:] = d["streams"]
-        try:
-            self.core.load_state_dict(d["core"])
+        try:  # states before the vector env held the core's state alone
+            self.env.load_state_dict(d["env"] if "env" in d else {"core": d["core"]})
         except ValueError as e:
             raise TrainerError(str(e)) from None
+
+
+@dataclass
+class EnvStep:
+    """One step of the vector env, shaped (R, k) per bulldozer and (R,) per run."""
+
+    next_obs: np.ndarray     # (R, k, C, N, N)
+    rewards: np.ndarray      # (R, k) float32, each bulldozer's
+    team_reward: np.ndarray  # (R,) the sum over the bulldozers: the episode return's step
+    died: np.ndarray         # (R, k) entered fire on this step
+    alive: np.ndarray        # (R, k) alive after it
+    final: np.ndarray        # (R, k) this bulldozer's last transition: it died or the episode terminated
+    done: np.ndarray         # (R,) the episode ended (terminated or truncated)
+    contained: np.ndarray    # (R,) the containment reward has been paid
+
+
+def check_env(env, n_runs: int) -> int:
+    """The bulldozers per run of ``env``, after checking that it can host ``n_runs`` runs:
+    a Gymnasium vector env with ``n_runs * k`` sub-envs (``k = env.n_agents``, 1 when
+    absent; sub-env ``r * k + i`` is bulldozer i of run r), ``Discrete(4)`` actions,
+    autoreset ``Disabled`` (a run is reset only while it has episodes to play:
+    ``reset(options={"reset_mask": (n_runs,) bool})``) and ``info["died"]``."""
+    k = int(getattr(env, "n_agents", 1))
+    if env.num_envs != n_runs * k:
+        raise TrainerError(f"the env has {env.num_envs} sub-envs; {n_runs} runs of {k} "
+                           f"bulldozer(s) need {n_runs * k}")
+    mode = getattr(env, "autoreset_mode", env.metadata.get("autoreset_mode"))
+    if mode is not AutoresetMode.DISABLED:
+        raise TrainerError(f"the env's autoreset mode is {mode}; the trainer resets runs "
+                           "itself and needs AutoresetMode.DISABLED")
+    space = env.single_action_space
+    if not isinstance(space, Discrete) or space.n != N_ACTIONS:
+        raise TrainerError(f"the env's single action space is {space}; the learners need "
+                           f"Discrete({N_ACTIONS})")
+    return k

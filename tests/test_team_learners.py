@@ -1,0 +1,98 @@
+"""The learners on k bulldozers through the vector env: one shared network per run, one
+transition per living bulldozer, a dead bulldozer's last transition terminal, exact
+resume, and any vector env with the same spaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from baselines.learning.config import LearnerConfig
+from baselines.learning.trainer import Stream, Trainer, TrainerError, stream_seed
+from ffire_marl import ForestFireEnv, ForestFireVectorEnv
+from ffire_marl.config import FireConfig
+
+K2 = FireConfig(n_bulldozers=2, max_cycles=60)
+
+
+def run(tr: Trainer, steps: int) -> list:
+    return [e for _ in range(steps) for e in tr.step()]
+
+
+@pytest.mark.parametrize("algo", ["q", "sarsa", "dueling-q", "dueling-sarsa"])
+def test_every_learner_trains_on_two_bulldozers_and_resumes_exactly(algo):
+    lcfg = LearnerConfig.for_algo(algo, batch_size=8)
+    whole = Trainer(K2, lcfg, [0, 1], episodes=6)
+    first = run(whole, 80)
+    assert whole.updates > 0 and whole.replay.sizes().min() > 80  # more than one per step
+    later = run(whole, 120)
+    cut = Trainer(K2, lcfg, [0, 1], episodes=6)
+    assert run(cut, 80) == first
+    resumed = Trainer(K2, lcfg, [0, 1], episodes=6)
+    resumed.load_state_dict(cut.state_dict())
+    assert run(resumed, 120) == later
+    assert torch.equal(resumed.learner.online, whole.learner.online)
+
+
+def test_one_transition_per_living_bulldozer_and_a_terminal_death():
+    tr = Trainer(K2, LearnerConfig.for_algo("sarsa"), [3], episodes=50)
+    seen_death = False
+    for _ in range(2000):
+        before, alive = int(tr.replay.sizes()[0]), tr.alive[0].copy()
+        episode_before = tr.episodes_done[0]
+        tr.step()
+        n = int(tr.replay.sizes()[0])
+        assert n - before == alive.sum()  # the living ones, bulldozer by bulldozer
+        died_now = alive & ~tr.alive[0] if tr.episodes_done[0] == episode_before else None
+        if died_now is not None and died_now.any() and alive.all():
+            i = int(np.flatnonzero(died_now)[0])
+            slot = before + i  # bulldozer i's transition of this step
+            assert tr.replay.done[0, slot] and tr.replay.a2[0, slot] == 0
+            seen_death = True
+            break
+    assert seen_death
+
+
+def test_a_team_episode_return_is_the_sum_of_its_bulldozers_rewards():
+    tr = Trainer(K2, LearnerConfig.for_algo("q"), [5], episodes=1)
+    tr.start()
+    env = ForestFireVectorEnv(1, config=K2, autoreset_mode="Disabled")
+    env.reset(seed=[stream_seed(5, Stream.ENV)])
+    total, ended, deaths = 0.0, [], 0
+    while not ended:
+        _, rew, _, _, info = env.step(tr.act.reshape(-1).copy())  # the trainer's next actions
+        total += float(rew.sum())
+        deaths += int(info["died"].sum())
+        ended = tr.step()
+    assert ended[0][2] == total and ended[0][4] == (deaths > 0)
+
+
+def twin_envs(R: int, fire: FireConfig):
+    """Our vector env, and Gymnasium's own vectorisation of the single env: both Disabled."""
+    ours = ForestFireVectorEnv(R, config=fire, autoreset_mode="Disabled")
+    theirs = SyncVectorEnv([lambda: ForestFireEnv(config=fire) for _ in range(R)],
+                           autoreset_mode=AutoresetMode.DISABLED)
+    return ours, theirs
+
+
+def test_the_learners_train_alike_on_a_vector_env_that_is_not_ours():
+    fire, lcfg = FireConfig(max_cycles=80), LearnerConfig.for_algo("dueling-sarsa", batch_size=8)
+    ours, theirs = twin_envs(3, fire)
+    a = Trainer(fire, lcfg, [0, 1, 2], episodes=4, env=ours)
+    b = Trainer(fire, lcfg, [0, 1, 2], episodes=4, env=theirs)
+    assert run(a, 300) == run(b, 300)
+    assert torch.equal(a.learner.online, b.learner.online)
+    with pytest.raises(TrainerError, match="cannot be checkpointed"):
+        b.state_dict()
+
+
+def test_an_env_the_trainer_cannot_use_is_named():
+    fire, lcfg = FireConfig(), LearnerConfig.for_algo("q")
+    with pytest.raises(TrainerError, match="3 sub-envs; 2 runs"):
+        Trainer(fire, lcfg, [0, 1], episodes=2, env=ForestFireVectorEnv(3, autoreset_mode="Disabled"))
+    with pytest.raises(TrainerError, match="DISABLED"):
+        Trainer(fire, lcfg, [0, 1], episodes=2, env=ForestFireVectorEnv(2))
+    with pytest.raises(TrainerError, match="observations of shape"):
+        Trainer(K2, lcfg, [0], episodes=2).load_state_dict(Trainer(fire, lcfg, [0], episodes=2).state_dict())
