@@ -21,9 +21,10 @@ def run(tr: Trainer, steps: int) -> list:
     return [e for _ in range(steps) for e in tr.step()]
 
 
-@pytest.mark.parametrize("algo", ["q", "sarsa", "dueling-q", "dueling-sarsa"])
-def test_every_learner_trains_on_two_bulldozers_and_resumes_exactly(algo):
-    lcfg = LearnerConfig.for_algo(algo, batch_size=8)
+@pytest.mark.parametrize("algo, net", [("q", "mlp"), ("sarsa", "mlp"), ("dueling-q", "mlp"),
+                                       ("dueling-sarsa", "mlp"), ("dueling-sarsa", "cnn")])
+def test_every_learner_trains_on_two_bulldozers_and_resumes_exactly(algo, net):
+    lcfg = LearnerConfig.for_algo(algo, batch_size=8, net=net)
     whole = Trainer(K2, lcfg, [0, 1], episodes=6)
     first = run(whole, 80)
     assert whole.updates > 0 and whole.replay.sizes().min() > 80  # more than one per step

@@ -3,7 +3,8 @@
 Each run's network plays ``--episodes`` episodes greedily; the command prints the same
 statistics as ``ffire baseline`` for every run, then their mean, spread and 95 % interval
 over runs and the best run. ``--json`` prints one JSON object instead; ``--gif FILE``
-records one greedy episode of the best (or ``--gif-run``) run.
+records one greedy episode of the best (or ``--gif-run``) run, and ``--save-policy FILE``
+writes that run's network as a policy file (``ffire show --checkpoint FILE`` plays it).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import torch
 from baselines.cli.options import format_summary, json_safe, positive_int
 from baselines.experiments.evaluate import TrainedRuns, evaluate_runs, record_gif
 from baselines.runs.folder import TrainError
+from baselines.runs.policy_file import save_policy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gif", default=None, metavar="FILE",
                         help="record one greedy episode of the best run as a GIF")
     parser.add_argument("--gif-run", type=int, default=None, metavar="SEED",
-                        help="record this seed's run instead of the best one")
+                        help="record (and save) this seed's run instead of the best one")
+    parser.add_argument("--save-policy", default=None, metavar="FILE",
+                        help="write the best (or --gif-run) run's network as a policy file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -41,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
     except TrainError as e:
         print(f"ffire evaluate: error: {e}", file=sys.stderr)
         return 2
-    if args.gif and args.gif_run is not None and args.gif_run not in runs.seeds:
+    if (args.gif or args.save_policy) and args.gif_run is not None and args.gif_run not in runs.seeds:
         print(f"ffire evaluate: error: --gif-run {args.gif_run} is not one of the seeds "
               f"{runs.seeds}", file=sys.stderr)
         return 2
@@ -53,6 +57,14 @@ def main(args: argparse.Namespace) -> int:
         steps = record_gif(runs.policy(runs.seeds.index(seed)), runs.fire, args.gif,
                            seed=args.seed)
         gif_info = dict(path=str(args.gif), seed=seed, steps=steps)
+    if args.save_policy:
+        seed = over["best_seed"] if args.gif_run is None else args.gif_run
+        save_policy(args.save_policy, runs.trained_policy(runs.seeds.index(seed), dict(
+            run=str(args.run_dir), algo=runs.config["algo"], demos=runs.config["demos"],
+            training_episodes=runs.config["episodes"], seed=seed,
+            evaluation=dict(command=("ffire evaluate " + " ".join(sys.argv[2:])
+                                     if sys.argv[1:2] == ["evaluate"] else None),
+                            **next(x for x in per_run if x["seed"] == seed)))))
     cfg = runs.config
     if args.json:
         print(json.dumps(dict(run_dir=str(args.run_dir), algo=cfg["algo"], episodes=args.episodes,
@@ -72,4 +84,6 @@ def main(args: argparse.Namespace) -> int:
           f"death rate {over['death_rate']:.2%}, containment {over['containment_rate']:.2%}")
     if gif_info:
         print(f"GIF of seed {gif_info['seed']} ({gif_info['steps']} steps) written to {args.gif}")
+    if args.save_policy:
+        print(f"policy written to {args.save_policy}")
     return 0

@@ -24,8 +24,9 @@ import torch
 
 from baselines.agents.demos import load_demos
 from baselines.cli.options import add_config_arguments, given_fire_flags, int_at_least, positive_int
-from baselines.learning.config import (ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES, NETS,
-                                       REPLAY_MODES, TARGET_MODES, TARGET_UNITS, LearnerConfig)
+from baselines.learning.config import (ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES, MIXERS, NETS,
+                                       REPLAY_MODES, TARGET_MODES, TARGET_UNITS, LearnerConfig,
+                                       mixer_problem)
 from baselines.runs.checkpoint import write_json_atomic
 from baselines.runs.folder import (CONFIG, EPISODES, TrainError, config_diff, identity,
                                    read_run_config, run_config, sha256_file)
@@ -34,7 +35,7 @@ from ffire_marl.config import PRESETS, FireConfig
 
 LEARNER_FLAGS = ("target_update_unit", "target_mode", "epsilon_schedule", "epsilon_lag", "replay_mode",
                  "replay_capacity", "adam_formula", "lr", "gamma", "batch_size",
-                 "target_update", "hidden", "net")
+                 "target_update", "hidden", "net", "mixer")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -86,6 +87,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--net", choices=NETS, default=None,
                    help="value network: 'mlp' (default, the paper's) or 'cnn' (two 3x3 "
                         "convolutions, global average pooling, the same heads)")
+    g.add_argument("--mixer", choices=MIXERS, default=None,
+                   help="k bulldozers: 'none' (default, independent learners sharing the net) "
+                        "or 'vdn' (the team's Q is the sum of the bulldozers' Qs, trained on "
+                        "joint transitions and the team reward; needs k > 1, "
+                        "--reward-sharing team)")
     # no preset default: --resume must tell a preset given from one not given
     add_config_arguments(parser, preset_default=None)
 
@@ -141,6 +147,9 @@ def requested_config(args, base: dict | None) -> dict:
         fire, lcfg = _fire(args, base), _learner(args, base)
     except (ValueError, TypeError) as e:
         raise TrainError(str(e)) from None
+    problem = mixer_problem(lcfg, fire.n_bulldozers, fire.reward_sharing)
+    if problem:
+        raise TrainError(problem)
     if base is None:
         seeds_n, seed0, episodes, workers = 10, 0, 10000, min(os.cpu_count() or 1, 2)
     else:

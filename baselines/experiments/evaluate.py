@@ -18,6 +18,7 @@ from baselines.experiments.statistics import seed_stats
 from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import build_net
 from baselines.runs.checkpoint import load_checkpoint
+from baselines.runs.policy_file import TrainedPolicy
 from baselines.runs.folder import CHECKPOINT, read_run_config, worker_dir, worker_seeds
 from ffire_marl.config import FireConfig
 from ffire_marl.core import FireCore
@@ -32,7 +33,7 @@ class TrainedRuns:
         run_dir = Path(run_dir)
         self.config = read_run_config(run_dir)
         self.fire = FireConfig.from_dict(self.config["fire_config"])
-        lcfg = LearnerConfig.from_dict(self.config["learner"])
+        self.learner = lcfg = LearnerConfig.from_dict(self.config["learner"])
         self.seeds, rows = [], []
         for w, _ in enumerate(worker_seeds(self.config)):
             state = load_checkpoint(worker_dir(run_dir, w) / CHECKPOINT)
@@ -44,6 +45,11 @@ class TrainedRuns:
 
     def policy(self, r: int) -> GreedyPolicy:
         return GreedyPolicy(self.net.run_q_function(self.params, r))
+
+    def trained_policy(self, r: int, provenance: dict) -> TrainedPolicy:
+        """Run r's network alone, for a policy file."""
+        return TrainedPolicy(self.fire, self.learner, self.seeds[r], self.params[r:r + 1].clone(),
+                             provenance)
 
 
 def evaluate_runs(runs: TrainedRuns, episodes: int, *, seed: int = 0, num_envs: int = 256,

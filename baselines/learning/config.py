@@ -29,6 +29,7 @@ EPSILON_SCHEDULES = {
 }
 ADAM_FORMULAS = ("keras", "torch")
 REPLAY_MODES = ("implementation", "bounded")
+MIXERS = ("none", "vdn")
 
 
 @dataclass
@@ -78,6 +79,10 @@ class LearnerConfig:
     replay_mode: str = "implementation"
     """'implementation': with demonstrations the buffer is unbounded (never evicts);
     without, a FIFO of replay_capacity. 'bounded': always a FIFO of replay_capacity."""
+    mixer: str = "none"
+    """k bulldozers: 'none', independent learners sharing one net (a transition per
+    bulldozer); 'vdn', value decomposition, Q_tot = sum of the living bulldozers' Qs
+    trained on joint transitions and the team reward (:func:`mixer_problem`)."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -85,7 +90,7 @@ class LearnerConfig:
     def validate(self) -> None:
         choices = dict(target_rule=TARGET_RULES, head=HEADS, net=NETS, target_mode=TARGET_MODES,
                        target_update_unit=TARGET_UNITS, epsilon_schedule=tuple(EPSILON_SCHEDULES),
-                       adam_formula=ADAM_FORMULAS, replay_mode=REPLAY_MODES)
+                       adam_formula=ADAM_FORMULAS, replay_mode=REPLAY_MODES, mixer=MIXERS)
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -101,6 +106,12 @@ class LearnerConfig:
         for name in ("lr", "clip_value", "adam_eps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.mixer == "vdn" and self.target_mode != "full":
+            # the VDN loss is the team's TD error on the taken actions alone (learner.py);
+            # 'masked' would only rescale it by the 4 outputs: one loss, not two
+            raise ValueError(f"mixer='vdn' does not support target_mode={self.target_mode!r}: "
+                             "VDN's loss is already on the taken actions only (target_mode="
+                             "'full' gives it the full-vector MSE's scale); use target_mode='full'")
 
     @classmethod
     def for_algo(cls, algo: str, **changes) -> "LearnerConfig":
@@ -129,3 +140,18 @@ class LearnerConfig:
         e = np.maximum(np.asarray(episode, dtype=np.float64) - self.epsilon_lag, 0.0)
         out = lo + (hi - lo) * np.exp(-decay * e)
         return float(out) if out.ndim == 0 else out
+
+
+def mixer_problem(config: LearnerConfig, n_bulldozers: int, reward_sharing: str) -> str | None:
+    """Why ``config.mixer`` cannot train k = ``n_bulldozers`` bulldozers under
+    ``reward_sharing`` (None when it can): VDN needs a team to mix (k > 1) and one team
+    reward to regress Q_tot on (``reward_sharing="team"``)."""
+    if config.mixer == "none":
+        return None
+    if n_bulldozers < 2:
+        return (f"mixer={config.mixer!r} needs n_bulldozers > 1 (a team's Qs to mix); this "
+                f"run has n_bulldozers={n_bulldozers}: use mixer='none'")
+    if reward_sharing != "team":
+        return (f"mixer={config.mixer!r} is trained on the team reward and needs "
+                f"reward_sharing='team'; this run has reward_sharing={reward_sharing!r}")
+    return None

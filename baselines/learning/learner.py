@@ -34,6 +34,21 @@ Loss (``target_mode``):
   taken action's output gets a gradient, 2 (Q(s, a) − y) / batch (4x the per-entry scale
   of ``"full"``; note the clip at 1 and Adam's scale invariance make this mostly moot).
 
+VDN (``mixer="vdn"``, k bulldozers sharing the net; Sunehag et al. 2018): a minibatch
+holds m *joint* transitions, each with the K bulldozers' rows, the team reward r, done,
+and two alive masks (alive_i: bulldozer i's step, alive at its start; alive2_i: still
+playing in s', i.e. alive after it and the episode not over). The team's value is
+Q_tot = Σ_i alive_i · Q(o_i, a_i), its target
+y = r + γ (1 − done) Σ_i alive2_i · boot_i, with boot_i the target rule on bulldozer
+i's Q_target(o'_i, ·) (max, or the a'_i it takes next), so a bulldozer that died on the
+step adds nothing to the next-state sum and one dead before adds to neither. The loss is
+1/(A m) Σ_b (Q_tot,b − y_b)²: the Keras full-vector MSE's scale 1/(A m), with the team's
+TD error on the taken actions and none on the others (the non-taken entries of the
+independent learner's target vector have no team counterpart). Its gradient w.r.t. row
+(b, i) is 2 (Q_tot,b − y_b) / (A m) on a_i for a living i, 0 elsewhere, and goes
+through the net's own backward pass over the mK rows. ``target_mode="masked"`` is
+refused with VDN (:class:`LearnerConfig`): it would only rescale that loss by A.
+
 Optimiser: Adam (lr 0.005, β = (0.9, 0.999), ε = 1e-7), each gradient entry clipped to
 [−1, 1] first (Keras ``clipvalue=1``), one fused pass over the stack
 (:mod:`baselines.learning.adam`).
@@ -122,12 +137,41 @@ class StackedLearner:
             qt_s, qt_s2 = qt[:, :m], qt[:, m:]
         else:
             qt_s, qt_s2 = None, self.net.q_values(target, batch.s2)
-        if cfg.target_rule == "q":
-            boot = qt_s2.amax(dim=2)
-        else:
-            boot = qt_s2.gather(2, batch.a2.unsqueeze(2)).squeeze(2)
+        boot = self._bootstrap(qt_s2, batch.a2)
         y = torch.addcmul(batch.r, batch.nd, boot, value=cfg.gamma)  # nd = 1 - done
         return y, qt_s
+
+    def _bootstrap(self, qt_s2: torch.Tensor, a2: torch.Tensor) -> torch.Tensor:
+        """The target rule on Q_target(s', ·) (R, n, A): max_a' (Q) or the stored a' (SARSA)."""
+        if self.config.target_rule == "q":
+            return qt_s2.amax(dim=2)
+        return qt_s2.gather(2, a2.unsqueeze(2)).squeeze(2)
+
+    def vdn_targets(self, batch: Batch, target: torch.Tensor | None = None) -> torch.Tensor:
+        """The team's y (R, m) for m joint transitions of K bulldozers (module doc):
+        r + γ (1 − done) Σ_i alive2_i · boot_i, boot_i the target rule on bulldozer i's
+        Q_target(o'_i, ·)."""
+        target = self.target if target is None else target
+        boot = self._bootstrap(self.net.q_values(target, batch.s2), batch.a2)  # (R, mK)
+        team = (boot * batch.alive2).view(-1, batch.size, batch.agents).sum(dim=2)
+        return torch.addcmul(batch.r, batch.nd, team, value=self.config.gamma)
+
+    @staticmethod
+    def vdn_q_tot(q: torch.Tensor, a: torch.Tensor, alive: torch.Tensor, m: int,
+                  agents: int) -> torch.Tensor:
+        """Q_tot (R, m) = Σ_i alive_i · Q(o_i, a_i) from the per-bulldozer rows
+        ``q`` (R, m·agents, A)."""
+        qa = q.gather(2, a.unsqueeze(2)).squeeze(2)
+        return (qa * alive).view(-1, m, agents).sum(dim=2)
+
+    def vdn_grad_q(self, q: torch.Tensor, y: torch.Tensor, a: torch.Tensor,
+                   alive: torch.Tensor, agents: int) -> torch.Tensor:
+        """dLoss/dQ (R, m·agents, A) of the VDN loss 1/(A m) Σ_b (Q_tot,b − y_b)²: the
+        team's 2 (Q_tot − y) / (A m) on each living bulldozer's taken action, 0 elsewhere."""
+        m, A = y.shape[1], q.shape[2]
+        delta = (self.vdn_q_tot(q, a, alive, m, agents) - y).mul_(2.0 / (m * A))
+        per_row = (delta.unsqueeze(2) * alive.view(-1, m, agents)).view(-1, m * agents, 1)
+        return torch.zeros_like(q).scatter_(2, a.unsqueeze(2), per_row)
 
     def loss_grad_q(self, q: torch.Tensor, y: torch.Tensor, qt_s: torch.Tensor | None,
                     a: torch.Tensor) -> torch.Tensor:
@@ -151,12 +195,18 @@ class StackedLearner:
         rounds exactly as over the whole stack (``tests/test_learner.py`` checks this
         bit for bit), so the results are those of the full computation.
         """
+        vdn = self.config.mixer == "vdn"
         for lo, hi in run_segments(mask):
             rows = slice(lo, hi)
             online, part = self.online[rows], batch.rows(lo, hi)
-            y, qt_s = self.td_targets(part, self.target[rows])
-            q, cache = self.net.forward(online, part.s)
-            gq = self.loss_grad_q(q, y, qt_s, part.a)
+            if vdn:  # the net's rows are the bulldozers; only dLoss/dQ is the team's
+                y = self.vdn_targets(part, self.target[rows])
+                q, cache = self.net.forward(online, part.s)
+                gq = self.vdn_grad_q(q, y, part.a, part.alive, part.agents)
+            else:
+                y, qt_s = self.td_targets(part, self.target[rows])
+                q, cache = self.net.forward(online, part.s)
+                gq = self.loss_grad_q(q, y, qt_s, part.a)
             self.net.backward(online, cache, gq, out=self.grad[rows])
         self.adam.step(self.grad, mask)
 

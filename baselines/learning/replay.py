@@ -21,6 +21,12 @@ makes checkpoints cheap. Minibatches are drawn *without replacement* (the author
 ``random.sample``) by Floyd's algorithm, and gathered and unpacked by one compiled
 kernel straight into preallocated float32 tensors.
 
+Joint transitions (``agents`` = K > 1, the VDN learner's): one transition per env step
+per run holds the K bulldozers' observations (each bit-packed on its own), actions and
+next actions, the team's reward and done, and two alive masks (whose step it is; who
+still plays in s'). The same sampling draws m joint transitions per run and unpacks
+them into mK per-bulldozer rows.
+
 Randomness: :class:`RunStreams` gives every run its own counter-based stream
 (:mod:`ffire_marl.rng`, one 64-bit state per run), so run r's draws never depend on the others.
 """
@@ -71,52 +77,77 @@ class RunStreams:
 # sampling kernel
 # --------------------------------------------------------------------------------------
 @numba.njit(cache=True)
+def _floyd(state, r, n, m, out_idx):
+    """out_idx[r, :m] = a uniform m-subset of range(n), drawn from run r's stream
+    (Floyd's algorithm: m draws, no rejection)."""
+    k = 0
+    for j in range(n - m, n):
+        t = randbelow(state, r, j + 1)
+        dup = False
+        for q in range(k):
+            if out_idx[r, q] == t:
+                dup = True
+                break
+        out_idx[r, k] = j if dup else t
+        k += 1
+
+
+@numba.njit(cache=True)
+def _unpack_rows(scratch, out_x, r):
+    """out_x[r, q] = the D bits of packed row scratch[q], as float 0/1."""
+    D = out_x.shape[2]
+    full = D >> 3
+    for q in range(scratch.shape[0]):
+        for j in range(full):
+            b = scratch[q, j]
+            base = j << 3
+            for k in range(8):
+                out_x[r, q, base + k] = np.float32((b >> (7 - k)) & 1)
+        for i in range(full << 3, D):
+            out_x[r, q, i] = np.float32((scratch[q, i >> 3] >> (7 - (i & 7))) & 1)
+
+
+@numba.njit(cache=True)
 def _sample_kernel(state, sizes, starts, mods, mask, m, s_bits, s2_bits, act, rew, act2, done,
-                   out_x, out_a, out_r, out_a2, out_nd, out_idx):
+                   alive, alive2, out_x, out_a, out_r, out_a2, out_nd, out_alive, out_alive2,
+                   out_idx):
     """For every run in ``mask``: m distinct uniform indices (Floyd), gathered/unpacked.
 
     Logical transition i of run r (0 = oldest) is stored at slot (starts[r] + i) % mods[r].
-    out_x[r, :m] = s, out_x[r, m:2m] = s' (float 0/1), D = out_x.shape[2] bits.
+    A transition holds K = s_bits.shape[2] agents' rows (K = 1: one bulldozer's);
+    agent j of sampled transition q is row q·K + j: out_x[r, :mK] = s, out_x[r, mK:] = s'
+    (float 0/1), out_a, out_a2 and (when ``alive`` has slots) the alive masks likewise.
     """
     R = state.shape[0]
-    D = out_x.shape[2]
-    nb = s_bits.shape[2]
-    scratch = np.empty((2 * m, nb), np.uint8)
+    K, nb = s_bits.shape[2], s_bits.shape[3]
+    masks = alive.shape[1] > 0
+    rows = m * K
+    scratch = np.empty((2 * rows, nb), np.uint8)
     for r in range(R):
         if not mask[r]:
             continue
-        n = sizes[r]
-        # Floyd's algorithm: a uniform m-subset of range(n)
-        k = 0
-        for j in range(n - m, n):
-            t = randbelow(state, r, j + 1)
-            dup = False
-            for q in range(k):
-                if out_idx[r, q] == t:
-                    dup = True
-                    break
-            out_idx[r, k] = j if dup else t
-            k += 1
+        _floyd(state, r, sizes[r], m, out_idx)
         # first touch every sampled row (independent loads: the cache misses overlap),
         # then unpack from the small contiguous copy
         for q in range(m):
             slot = (starts[r] + out_idx[r, q]) % mods[r]
-            out_a[r, q] = act[r, slot]
             out_r[r, q] = rew[r, slot]
-            out_a2[r, q] = act2[r, slot]
             out_nd[r, q] = 0.0 if done[r, slot] else 1.0
-            for j in range(nb):
-                scratch[q, j] = s_bits[r, slot, j]
-                scratch[m + q, j] = s2_bits[r, slot, j]
-        full = D >> 3
-        for q in range(2 * m):
-            for j in range(full):
-                b = scratch[q, j]
-                base = j << 3
-                for k in range(8):
-                    out_x[r, q, base + k] = np.float32((b >> (7 - k)) & 1)
-            for i in range(full << 3, D):
-                out_x[r, q, i] = np.float32((scratch[q, i >> 3] >> (7 - (i & 7))) & 1)
+            for i in range(K):
+                row = q * K + i
+                out_a[r, row] = act[r, slot, i]
+                out_a2[r, row] = act2[r, slot, i]
+                if masks:
+                    out_alive[r, row] = 1.0 if alive[r, slot, i] else 0.0
+                    out_alive2[r, row] = 1.0 if alive2[r, slot, i] else 0.0
+                for j in range(nb):
+                    scratch[row, j] = s_bits[r, slot, i, j]
+                    scratch[rows + row, j] = s2_bits[r, slot, i, j]
+        _unpack_rows(scratch, out_x, r)
+
+
+_NO_MASK = np.zeros((0, 0, 1), np.bool_)
+_NO_MASK_OUT = np.zeros((0, 0), np.float32)
 
 
 class StackedReplay:
@@ -125,31 +156,57 @@ class StackedReplay:
     Storage is shared: ``slots >= capacity`` rows per run. A bounded run is a ring over
     the first ``capacity`` slots; an unbounded run uses slots 0, 1, 2, ... and the
     storage grows (for all runs) when one of them needs more.
+
+    ``agents`` > 1 makes every transition a *joint* one (VDN): the K agents'
+    observations, actions and next actions (an agent axis after the slot axis), one
+    reward and one done for the team, and two alive masks, ``alive`` (the agents whose
+    step it is) and ``alive2`` (those still playing in s'). ``agents=1`` is the
+    per-bulldozer buffer, with no agent axis and no masks.
     """
 
     def __init__(self, n_runs: int, obs_dim: int, capacity: int = 20000,
-                 mode: str = "implementation"):
+                 mode: str = "implementation", agents: int = 1):
         if mode not in REPLAY_MODES:
             raise ValueError(f"replay mode must be one of {REPLAY_MODES}, got {mode!r}")
         if capacity < 1:
             raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+        if agents < 1:
+            raise ValueError(f"agents must be >= 1, got {agents}")
         self.n_runs, self.obs_dim, self.capacity, self.mode = n_runs, obs_dim, capacity, mode
+        self.agents = int(agents)
         self.n_bytes = (obs_dim + 7) // 8
         self.unbounded = np.zeros(n_runs, np.bool_)  # set by prefill (implementation mode)
         self.count = np.zeros(n_runs, np.int64)      # transitions ever added
         self._alloc(capacity)
 
     # -- storage -------------------------------------------------------------------------
-    _KEYS = ("s", "s2", "a", "r", "a2", "done")
+    @property
+    def joint(self) -> bool:
+        return self.agents > 1
+
+    @property
+    def _KEYS(self) -> tuple[str, ...]:
+        keys = ("s", "s2", "a", "r", "a2", "done")
+        return keys + ("alive", "alive2") if self.joint else keys
 
     def _alloc(self, slots: int) -> None:
         R, nb = self.n_runs, self.n_bytes
-        self.s = np.zeros((R, slots, nb), np.uint8)
-        self.s2 = np.zeros((R, slots, nb), np.uint8)
-        self.a = np.zeros((R, slots), np.int64)
+        per = (self.agents,) if self.joint else ()  # the agent axis, joint buffers only
+        self.s = np.zeros((R, slots, *per, nb), np.uint8)
+        self.s2 = np.zeros((R, slots, *per, nb), np.uint8)
+        self.a = np.zeros((R, slots, *per), np.int64)
         self.r = np.zeros((R, slots), np.float32)
-        self.a2 = np.zeros((R, slots), np.int64)
+        self.a2 = np.zeros((R, slots, *per), np.int64)
         self.done = np.zeros((R, slots), np.bool_)
+        if self.joint:
+            self.alive = np.zeros((R, slots, *per), np.bool_)
+            self.alive2 = np.zeros((R, slots, *per), np.bool_)
+        # the sampling kernel's layout, an agent axis always: views, cut once per storage
+        K = self.agents
+        self._kernel_arrays = (self.s.reshape(R, slots, K, nb), self.s2.reshape(R, slots, K, nb),
+                               self.a.reshape(R, slots, K), self.r, self.a2.reshape(R, slots, K),
+                               self.done) + ((self.alive, self.alive2) if self.joint
+                                             else (_NO_MASK, _NO_MASK))
 
     @property
     def slots(self) -> int:
@@ -183,8 +240,21 @@ class StackedReplay:
         """(..., obs_dim) 0/1 values -> (..., n_bytes) packed bits."""
         return np.packbits(np.asarray(obs).astype(np.bool_, copy=False), axis=-1)
 
-    def prefill(self, run: int, obs, actions, rewards, next_obs, next_actions, dones) -> None:
-        """Put demonstration transitions into run ``run``'s (empty) buffer.
+    def _rows(self, obs, n: int) -> np.ndarray:
+        """``n`` transitions' observations as (n, obs_dim), or (n, K, obs_dim) joint."""
+        return np.asarray(obs).reshape((n, self.agents, -1) if self.joint else (n, -1))
+
+    def _masks(self, alive, alive2) -> tuple:
+        """The alive masks a joint buffer needs (and a per-bulldozer one refuses)."""
+        if self.joint != (alive is not None and alive2 is not None):
+            raise ValueError("a joint replay (agents > 1) stores alive masks with every "
+                             "transition, a per-bulldozer one none")
+        return () if alive is None else (np.asarray(alive), np.asarray(alive2))
+
+    def prefill(self, run: int, obs, actions, rewards, next_obs, next_actions, dones,
+                alive=None, alive2=None) -> None:
+        """Put demonstration transitions into run ``run``'s (empty) buffer (joint ones,
+        with their masks, for ``agents`` > 1).
 
         In ``implementation`` mode the run's buffer becomes unbounded (the authors'
         ``deque()`` without ``maxlen``); in ``bounded`` mode only the newest
@@ -192,13 +262,13 @@ class StackedReplay:
         """
         if self.count[run] != 0:
             raise ValueError(f"run {run}: prefill needs an empty buffer")
+        masks = self._masks(alive, alive2)
         T = len(actions)
         if T == 0:
             return
-        obs = np.asarray(obs).reshape(T, -1)
-        next_obs = np.asarray(next_obs).reshape(T, -1)
-        if obs.shape[1] != self.obs_dim:
-            raise ValueError(f"demonstration observations have {obs.shape[1]} values, "
+        obs, next_obs = self._rows(obs, T), self._rows(next_obs, T)
+        if obs.shape[-1] != self.obs_dim:
+            raise ValueError(f"demonstration observations have {obs.shape[-1]} values, "
                              f"the network expects {self.obs_dim}")
         first = 0
         if self.mode == "implementation":
@@ -208,17 +278,18 @@ class StackedReplay:
             first = T - self.capacity
         n = T - first
         sl = slice(first, T)
-        self.s[run, :n] = self.pack(obs[sl])
-        self.s2[run, :n] = self.pack(next_obs[sl])
-        self.a[run, :n] = np.asarray(actions)[sl]
-        self.r[run, :n] = np.asarray(rewards)[sl]
-        self.a2[run, :n] = np.asarray(next_actions)[sl]
-        self.done[run, :n] = np.asarray(dones)[sl]
+        values = (obs, next_obs, actions, rewards, next_actions, dones) + masks
+        for key, v in zip(self._KEYS, values):
+            v = np.asarray(v)[sl]
+            getattr(self, key)[run, :n] = self.pack(v) if key in ("s", "s2") else v
         self.count[run] = n
 
     def add(self, mask: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-            next_obs: np.ndarray, next_actions: np.ndarray, dones: np.ndarray) -> None:
-        """One transition for every run in ``mask``; arrays have a leading run axis R."""
+            next_obs: np.ndarray, next_actions: np.ndarray, dones: np.ndarray,
+            alive: np.ndarray | None = None, alive2: np.ndarray | None = None) -> None:
+        """One transition for every run in ``mask``; arrays have a leading run axis R
+        (joint: observations (R, K, ...), actions and masks (R, K), reward and done (R,))."""
+        masks = self._masks(alive, alive2)
         runs = np.flatnonzero(mask)
         if len(runs) == 0:
             return
@@ -226,12 +297,12 @@ class StackedReplay:
         need = int(slot.max()) + 1
         if need > self.slots:
             self._grow(need)
-        self.s[runs, slot] = self.pack(obs[runs].reshape(len(runs), -1))
-        self.s2[runs, slot] = self.pack(next_obs[runs].reshape(len(runs), -1))
-        self.a[runs, slot] = actions[runs]
-        self.r[runs, slot] = rewards[runs]
-        self.a2[runs, slot] = next_actions[runs]
-        self.done[runs, slot] = dones[runs]
+        values = (self.pack(self._rows(obs[runs], len(runs))),
+                  self.pack(self._rows(next_obs[runs], len(runs))),
+                  actions[runs], rewards[runs], next_actions[runs], dones[runs])
+        values += tuple(m[runs] for m in masks)
+        for key, v in zip(self._KEYS, values):
+            getattr(self, key)[runs, slot] = v
         self.count[runs] += 1
 
     # -- sampling ------------------------------------------------------------------------
@@ -240,15 +311,22 @@ class StackedReplay:
         sizes = self.sizes()
         if np.any(sizes[mask] < batch.size):
             raise ValueError("a run in the mask holds fewer transitions than the batch size")
+        if batch.agents != self.agents:
+            raise ValueError(f"a batch of {batch.agents} agent(s) per transition cannot be "
+                             f"drawn from a replay of {self.agents}")
+        out_masks = ((batch.alive_np, batch.alive2_np) if self.joint
+                     else (_NO_MASK_OUT, _NO_MASK_OUT))
         _sample_kernel(streams.state, sizes, self._starts(), self._mods(), mask, batch.size,
-                       self.s, self.s2, self.a, self.r, self.a2, self.done,
-                       batch.x_np, batch.a_np, batch.r_np, batch.a2_np, batch.nd_np, batch.idx)
+                       *self._kernel_arrays, batch.x_np, batch.a_np, batch.r_np, batch.a2_np,
+                       batch.nd_np, *out_masks, batch.idx)
 
     # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
         used = int(min(self.slots, max(int(self.sizes().max(initial=0)), 1)))
         d = dict(capacity=self.capacity, mode=self.mode, obs_dim=self.obs_dim,
                  unbounded=self.unbounded.copy(), count=self.count.copy(), slots=self.slots)
+        if self.joint:  # (per-bulldozer states stay as they were)
+            d["agents"] = self.agents
         for k in self._KEYS:
             d[k] = getattr(self, k)[:, :used].copy()
         return d
@@ -257,6 +335,9 @@ class StackedReplay:
         if (int(d["capacity"]), d["mode"], int(d["obs_dim"])) != (self.capacity, self.mode,
                                                                   self.obs_dim):
             raise ValueError("replay state was saved with another capacity/mode/obs size")
+        if int(d.get("agents", 1)) != self.agents:
+            raise ValueError(f"replay state was saved with {int(d.get('agents', 1))} agent(s) "
+                             f"per transition, this replay has {self.agents} (another mixer)")
         self.unbounded[:] = np.asarray(d["unbounded"])
         self.count[:] = np.asarray(d["count"])
         self._alloc(int(d["slots"]))
@@ -277,6 +358,9 @@ class BatchRows:
     r: torch.Tensor
     a2: torch.Tensor
     nd: torch.Tensor
+    agents: int = 1
+    alive: torch.Tensor | None = None
+    alive2: torch.Tensor | None = None
 
 
 class Batch:
@@ -284,28 +368,41 @@ class Batch:
 
     ``x`` is ``(R, 2m, obs_dim)``: rows ``:m`` are the states s, rows ``m:`` the next
     states s' (one target-network pass covers both).
+
+    ``agents`` = K > 1: m joint transitions per run, one row per agent: ``x`` is
+    ``(R, 2mK, obs_dim)``, agent j of transition q at row q·K + j of ``s`` (and of
+    ``s2``), ``a``, ``a2`` and the alive masks ``alive``/``alive2`` (float 0/1) are
+    ``(R, mK)`` in the same order, ``r`` and ``nd`` ``(R, m)``, the team's.
     """
 
-    def __init__(self, n_runs: int, size: int, obs_dim: int):
-        self.size = size
-        self.x_np = np.zeros((n_runs, 2 * size, obs_dim), np.float32)
-        self.a_np = np.zeros((n_runs, size), np.int64)
+    def __init__(self, n_runs: int, size: int, obs_dim: int, agents: int = 1):
+        self.size, self.agents = size, int(agents)
+        rows = size * self.agents
+        self.x_np = np.zeros((n_runs, 2 * rows, obs_dim), np.float32)
+        self.a_np = np.zeros((n_runs, rows), np.int64)
         self.r_np = np.zeros((n_runs, size), np.float32)
-        self.a2_np = np.zeros((n_runs, size), np.int64)
+        self.a2_np = np.zeros((n_runs, rows), np.int64)
         self.nd_np = np.zeros((n_runs, size), np.float32)  # 0.0 on terminal transitions, else 1.0
         self.idx = np.zeros((n_runs, size), np.int64)
         self.x = torch.from_numpy(self.x_np)
-        self.s = self.x[:, :size]
-        self.s2 = self.x[:, size:]
+        self.s = self.x[:, :rows]
+        self.s2 = self.x[:, rows:]
         self.a = torch.from_numpy(self.a_np)
         self.r = torch.from_numpy(self.r_np)
         self.a2 = torch.from_numpy(self.a2_np)
         self.nd = torch.from_numpy(self.nd_np)
+        self.alive_np = self.alive2_np = self.alive = self.alive2 = None
+        if self.agents > 1:
+            self.alive_np = np.zeros((n_runs, rows), np.float32)
+            self.alive2_np = np.zeros((n_runs, rows), np.float32)
+            self.alive = torch.from_numpy(self.alive_np)
+            self.alive2 = torch.from_numpy(self.alive2_np)
 
     def rows(self, lo: int, hi: int) -> "Batch | BatchRows":
         """Runs ``[lo, hi)`` of this batch (the batch itself when that is all of it)."""
         if lo == 0 and hi == self.x.shape[0]:
             return self
         sl = slice(lo, hi)
+        masks = (None, None) if self.alive is None else (self.alive[sl], self.alive2[sl])
         return BatchRows(self.size, self.x[sl], self.s[sl], self.s2[sl], self.a[sl], self.r[sl],
-                         self.a2[sl], self.nd[sl])
+                         self.a2[sl], self.nd[sl], self.agents, *masks)

@@ -25,6 +25,14 @@ minibatch update once the run's buffer holds more than ``batch_size`` transition
 (whatever k: k bulldozers fill the buffer k times as fast for the same updates) ->
 target refresh every 20 steps. At k = 1 this is the paper's loop, bit for bit.
 
+VDN (``mixer="vdn"``, k > 1, team rewards): the same acting and the same one update per
+step, but each step stores **one joint transition** per playing run (the k observations,
+actions and next actions, the team reward, the team's done and the alive masks before
+and after the step; :class:`~baselines.learning.replay.StackedReplay` with ``agents=k``)
+and the learner regresses the sum of the living bulldozers' Qs on the team's target
+(:mod:`baselines.learning.learner`). Team demonstrations are regrouped into joint
+transitions (:func:`joint_demos`).
+
 Demonstrations: with ``--demos K`` each run generates its own K successful scripted
 episodes (``baselines.agents.demos.generate_demos``, seeded from the run seed), as the
 authors' runs each collected their own; ``--demos-file F`` loads one file and prefills
@@ -39,6 +47,7 @@ Processes, checkpoints and the run folder: :mod:`baselines.runs`.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -49,7 +58,7 @@ from gymnasium.vector import AutoresetMode
 
 from baselines.agents.demos import generate_demos
 from baselines.agents.rollout import RunningEpisodes
-from baselines.learning.config import LearnerConfig
+from baselines.learning.config import LearnerConfig, mixer_problem
 from baselines.learning.learner import StackedLearner
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
 from ffire_marl.config import FireConfig
@@ -101,16 +110,22 @@ class Trainer:
         self.env = env if env is not None else ForestFireVectorEnv(
             R, config=fire, autoreset_mode="Disabled")
         self.k = k = check_env(self.env, R)
+        problem = mixer_problem(learner, k, fire.reward_sharing)
+        if problem:
+            raise TrainerError(problem)
         N, C = fire.grid_size, fire.n_planes
         self.D = C * N * N
         self.sarsa = learner.target_rule == "sarsa"
+        self.vdn = learner.mixer == "vdn"
+        agents = k if self.vdn else 1  # VDN: joint transitions of the k bulldozers
 
         self.learner = StackedLearner(learner, R, self.D,
                                       init_seeds=[stream_words(s, Stream.INIT) for s in self.seeds],
                                       n_planes=C)
-        self.replay = StackedReplay(R, self.D, learner.replay_capacity, learner.replay_mode)
+        self.replay = StackedReplay(R, self.D, learner.replay_capacity, learner.replay_mode,
+                                    agents=agents)
         self.streams = RunStreams([stream_words(s, Stream.AGENT) for s in self.seeds])
-        self.batch = Batch(R, learner.batch_size, self.D)
+        self.batch = Batch(R, learner.batch_size, self.D, agents=agents)
         self._prefill(demos)
 
         self.iteration = 0
@@ -138,6 +153,14 @@ class Trainer:
                 self._prefill_run(r, demos)
 
     def _prefill_run(self, r: int, tr) -> None:
+        """Prefill run r with demonstrations ``tr``; ``demo_transitions[r]`` counts what
+        its replay got (VDN: joint transitions, one per env step)."""
+        if self.vdn:
+            j = joint_demos(tr, self.k)
+            self.replay.prefill(r, j.obs, j.actions, j.rewards, j.next_obs, j.next_actions,
+                                j.dones, j.alive, j.alive2)
+            self.demo_transitions[r] = len(j.actions)
+            return
         self.replay.prefill(r, tr.obs, tr.actions, tr.rewards, tr.next_obs, tr.next_actions,
                             tr.dones)
         self.demo_transitions[r] = len(tr.actions)
@@ -185,13 +208,27 @@ class Trainer:
         a2[:] = 0
         if self.sarsa:  # a' is chosen now (before this step's update), as the authors did
             self._select(out.next_obs, acting & ~out.final, a2)
-        for i in range(self.k):  # one transition per acting bulldozer, bulldozer by bulldozer
-            self.replay.add(acting[:, i], self._obs[:, i], self.act[:, i], out.rewards[:, i],
-                            out.next_obs[:, i], a2[:, i], out.final[:, i])
+        self._store(active, acting, out, a2)
         self._train(active)
         ended = self._end_episodes(active, out)
         self.iteration += 1
         return ended
+
+    def _store(self, active: np.ndarray, acting: np.ndarray, out: "EnvStep",
+               a2: np.ndarray) -> None:
+        """This step's transitions: one per acting bulldozer, bulldozer by bulldozer;
+        VDN: one joint transition per playing run, with the team reward (every bulldozer
+        alive at the start of the step gets it under reward_sharing="team": the first
+        one's is taken), the team's done (terminated) and the alive masks before
+        (``acting``) and after (those still playing: alive, the episode not over)."""
+        if self.vdn:
+            team_reward = out.rewards[np.arange(self.R), acting.argmax(axis=1)]
+            self.replay.add(active, self._obs, self.act, team_reward, out.next_obs, a2,
+                            out.terminated, acting, acting & ~out.final)
+            return
+        for i in range(self.k):
+            self.replay.add(acting[:, i], self._obs[:, i], self.act[:, i], out.rewards[:, i],
+                            out.next_obs[:, i], a2[:, i], out.final[:, i])
 
     def _env_step(self) -> "EnvStep":
         R, k = self.R, self.k
@@ -206,7 +243,7 @@ class Trainer:
         return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rewards,
                        team_reward=np.asarray(rew, np.float64).reshape(R, k).sum(axis=1),
                        died=died, alive=alive, final=died | terminated[:, None],
-                       done=terminated | truncated, contained=contained)
+                       terminated=terminated, done=terminated | truncated, contained=contained)
 
     def _train(self, active: np.ndarray) -> None:
         cfg = self.lcfg
@@ -278,6 +315,11 @@ class Trainer:
             raise TrainerError(f"the state was saved for observations of shape "
                                f"{np.shape(d['obs'])}, this trainer's are {self._obs.shape} "
                                "(another grid, planes or number of bulldozers)")
+        saved_agents = int(d["replay"].get("agents", 1))
+        if saved_agents != self.replay.agents:
+            raise TrainerError(f"the state was saved with {saved_agents} bulldozer(s) per replay "
+                               f"transition, this trainer stores {self.replay.agents} "
+                               f"(mixer={self.lcfg.mixer!r}: another mixer)")
         try:  # first: nothing is restored from a state that holds another network
             self.learner.load_state_dict(d["learner"])
         except ValueError as e:  # a CNN checkpoint loaded as an MLP, ...
@@ -310,6 +352,7 @@ class EnvStep:
     died: np.ndarray         # (R, k) entered fire on this step
     alive: np.ndarray        # (R, k) alive after it
     final: np.ndarray        # (R, k) this bulldozer's last transition: it died or the episode terminated
+    terminated: np.ndarray   # (R,) the episode terminated (fire out or every bulldozer dead)
     done: np.ndarray         # (R,) the episode ended (terminated or truncated)
     contained: np.ndarray    # (R,) the containment reward has been paid
 
@@ -333,3 +376,63 @@ def check_env(env, n_runs: int) -> int:
         raise TrainerError(f"the env's single action space is {space}; the learners need "
                            f"Discrete({N_ACTIONS})")
     return k
+
+
+@dataclass
+class JointDemos:
+    """Demonstrations as S joint transitions of k bulldozers (one per env step)."""
+
+    obs: np.ndarray           # (S, k, C, N, N); zeros for a bulldozer dead before the step
+    actions: np.ndarray       # (S, k) int64
+    rewards: np.ndarray       # (S,) float32, the team's
+    next_obs: np.ndarray      # (S, k, C, N, N)
+    next_actions: np.ndarray  # (S, k) int64
+    dones: np.ndarray         # (S,) bool: every bulldozer of the step died on it
+    alive: np.ndarray         # (S, k) bool: the bulldozers whose step it is
+    alive2: np.ndarray        # (S, k) bool: those of them that did not die on it
+
+
+def joint_demos(tr, k: int) -> JointDemos:
+    """Per-bulldozer demonstrations ``tr`` (``baselines.agents.demos.Transitions``)
+    regrouped into joint transitions for VDN.
+
+    A step's rows are a run of increasing ``agents`` within an episode, so a step starts
+    at each episode's first row and wherever the bulldozer index does not increase (the
+    set of living bulldozers only shrinks). The team reward is the step's first row's
+    (ValueError unless every row of the step has it, as under reward_sharing="team").
+    """
+    agents = np.asarray(tr.agents, np.int64)
+    T = len(agents)
+    if T and (agents.min() < 0 or agents.max() >= k):
+        raise ValueError(f"demonstrations name bulldozers {agents.min()}..{agents.max()}; "
+                         f"this run has {k}")
+    start = np.ones(T, np.bool_)
+    start[1:] = agents[1:] <= agents[:-1]
+    start[np.cumsum(tr.episode_lengths)[:-1]] = True  # each episode's first row
+    step = np.cumsum(start) - 1
+    S = int(step[-1]) + 1 if T else 0
+    if S != int(np.sum(tr.episode_steps)):
+        raise ValueError(f"demonstrations of {int(np.sum(tr.episode_steps))} env steps "
+                         f"regroup into {S}: their rows are not step by step, bulldozer "
+                         "by bulldozer")
+    rewards = np.asarray(tr.rewards, np.float32)
+    firsts = np.flatnonzero(start)
+    if T and not np.array_equal(rewards, rewards[firsts][step]):
+        raise ValueError("the bulldozers of a demonstration step got different rewards: VDN "
+                         "needs the team reward (reward_sharing='team')")
+    place = functools.partial(_scatter, (S, k), step, agents)
+    alive = place(np.ones(T, np.bool_))
+    alive2 = alive & ~place(np.asarray(tr.dones, np.bool_))
+    return JointDemos(obs=place(tr.obs), actions=place(np.asarray(tr.actions, np.int64)),
+                      rewards=rewards[firsts], next_obs=place(tr.next_obs),
+                      next_actions=place(np.asarray(tr.next_actions, np.int64)),
+                      dones=~alive2.any(axis=1), alive=alive, alive2=alive2)
+
+
+def _scatter(lead: tuple, step: np.ndarray, agents: np.ndarray, values) -> np.ndarray:
+    """An array of shape ``lead + values.shape[1:]``, zero but for ``values[t]`` at
+    ``[step[t], agents[t]]``."""
+    values = np.asarray(values)
+    out = np.zeros(tuple(lead) + values.shape[1:], values.dtype)
+    out[step, agents] = values
+    return out
