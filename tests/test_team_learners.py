@@ -24,10 +24,19 @@ def run(tr: Trainer, steps: int) -> list:
 @pytest.mark.parametrize("algo, net", [("q", "mlp"), ("sarsa", "mlp"), ("dueling-q", "mlp"),
                                        ("dueling-sarsa", "mlp"), ("dueling-sarsa", "cnn")])
 def test_every_learner_trains_on_two_bulldozers_and_resumes_exactly(algo, net):
-    lcfg = LearnerConfig.for_algo(algo, batch_size=8, net=net)
+    def more_than_one_transition_per_step(tr):
+        assert tr.updates > 0 and tr.replay.sizes().min() > 80
+
+    trains_and_resumes_exactly(LearnerConfig.for_algo(algo, batch_size=8, net=net),
+                               more_than_one_transition_per_step)
+
+
+def trains_and_resumes_exactly(lcfg: LearnerConfig, check_after_80) -> Trainer:
+    """80 + 120 steps of k = 2 in one go equal 80 steps, a checkpoint and 120 more;
+    returns the trainer checkpointed after 80."""
     whole = Trainer(K2, lcfg, [0, 1], episodes=6)
     first = run(whole, 80)
-    assert whole.updates > 0 and whole.replay.sizes().min() > 80  # more than one per step
+    check_after_80(whole)
     later = run(whole, 120)
     cut = Trainer(K2, lcfg, [0, 1], episodes=6)
     assert run(cut, 80) == first
@@ -35,6 +44,7 @@ def test_every_learner_trains_on_two_bulldozers_and_resumes_exactly(algo, net):
     resumed.load_state_dict(cut.state_dict())
     assert run(resumed, 120) == later
     assert torch.equal(resumed.learner.online, whole.learner.online)
+    return cut
 
 
 def test_one_transition_per_living_bulldozer_and_a_terminal_death():
@@ -97,3 +107,5 @@ def test_an_env_the_trainer_cannot_use_is_named():
         Trainer(fire, lcfg, [0, 1], episodes=2, env=ForestFireVectorEnv(2))
     with pytest.raises(TrainerError, match="observations of shape"):
         Trainer(K2, lcfg, [0], episodes=2).load_state_dict(Trainer(fire, lcfg, [0], episodes=2).state_dict())
+    with pytest.raises(TrainerError, match=r"\['fuel'\] are not binary"):
+        Trainer(FireConfig(observation_planes=("burnt", "fuel")), lcfg, [0], episodes=2)

@@ -17,6 +17,7 @@ from baselines.learning.learner import StackedLearner
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
 from baselines.learning.trainer import Trainer, TrainerError, joint_demos
 from ffire_marl.config import FireConfig
+from test_team_learners import run, trains_and_resumes_exactly
 
 GAMMA = 0.9
 D, K, M, A = 3, 2, 4, 4
@@ -247,23 +248,13 @@ def test_a_vdn_run_prefills_one_joint_transition_per_demonstration_step():
     assert tr.updates > 0
 
 
-def run(tr: Trainer, steps: int) -> list:
-    return [e for _ in range(steps) for e in tr.step()]
-
-
 @pytest.mark.parametrize("algo", list(ALGOS))
 def test_every_learner_trains_with_vdn_and_resumes_exactly(algo):
-    lcfg = LearnerConfig.for_algo(algo, batch_size=8, mixer="vdn")
-    whole = Trainer(K2, lcfg, [0, 1], episodes=6)
-    first = run(whole, 80)
-    assert whole.updates == 2 * (80 - 8) and (whole.replay.sizes() == 80).all()
-    later = run(whole, 120)
-    cut = Trainer(K2, lcfg, [0, 1], episodes=6)
-    assert run(cut, 80) == first
-    resumed = Trainer(K2, lcfg, [0, 1], episodes=6)
-    resumed.load_state_dict(cut.state_dict())
-    assert run(resumed, 120) == later
-    assert torch.equal(resumed.learner.online, whole.learner.online)
+    def one_joint_transition_per_step(tr):
+        assert tr.updates == 2 * (80 - 8) and (tr.replay.sizes() == 80).all()
+
+    cut = trains_and_resumes_exactly(LearnerConfig.for_algo(algo, batch_size=8, mixer="vdn"),
+                                     one_joint_transition_per_step)
     independent = Trainer(K2, LearnerConfig.for_algo(algo, batch_size=8), [0, 1], episodes=6)
     with pytest.raises(TrainerError, match="another mixer"):
         independent.load_state_dict(cut.state_dict())

@@ -113,6 +113,10 @@ class Trainer:
         problem = mixer_problem(learner, k, fire.reward_sharing)
         if problem:
             raise TrainerError(problem)
+        wide = [n for n in fire.plane_names if fire.plane_high(n) > 1]
+        if wide:  # the replay bit-packs observations: a 0..100 plane would become 0/1
+            raise TrainerError(f"observation plane(s) {wide} are not binary; the learners' "
+                               "replay stores binary planes only")
         N, C = fire.grid_size, fire.n_planes
         self.D = C * N * N
         self.sarsa = learner.target_rule == "sarsa"
