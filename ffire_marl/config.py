@@ -34,8 +34,9 @@ REWARD_SHARINGS = ("team", "individual")
 TERRAINS = ("uniform", "patches", "wildland", "river", "village")
 """Map generators, drawn afresh each episode (``uniform``: all grass, the paper)."""
 IGNITIONS = ("center", "random")
-EXTRA_PLANES = ("non_burnable", "house", "burnt", "fuel")
-"""Observation planes beyond the paper's, chosen by name (``observation_planes``)."""
+EXTRA_PLANES = ("non_burnable", "house", "burnt", "fuel", "agent_id")
+"""Observation planes beyond the paper's, chosen by name (``observation_planes``);
+``agent_id`` is k planes, ``agent_0 .. agent_{k-1}``: all ones on the observer's own."""
 STATE_PLANES = ("temperature", "fuel_left")
 """Continuous planes a centralised state may add (``state_planes``): float32 values."""
 
@@ -189,20 +190,35 @@ class FireConfig:
     @property
     def n_planes(self) -> int:
         """Observation planes: self, burning, dug (+ other bulldozers when k > 1), extras."""
-        return (3 if self.n_bulldozers == 1 else 4) + len(self.observation_planes)
+        return len(self.plane_names)
+
+    @property
+    def extra_plane_names(self) -> tuple[str, ...]:
+        """The extra observation planes, ``agent_id`` spelt out as its k planes."""
+        out: tuple[str, ...] = ()
+        for name in self.observation_planes:
+            out += (tuple(f"agent_{j}" for j in range(self.n_bulldozers))
+                    if name == "agent_id" else (name,))
+        return out
 
     @property
     def plane_names(self) -> tuple[str, ...]:
         """The observation's planes, in order."""
         own = ("self", "burning", "dug") + (("others",) if self.n_bulldozers > 1 else ())
-        return own + self.observation_planes
+        return own + self.extra_plane_names
+
+    @property
+    def map_plane_names(self) -> tuple[str, ...]:
+        """The extra planes that show the map (the same in every bulldozer's view): all
+        but the agent-id planes."""
+        return tuple(n for n in self.observation_planes if n != "agent_id")
 
     @property
     def state_plane_names(self) -> tuple[str, ...]:
         """The centralised state's planes (``state()`` of the PettingZoo env), in order:
-        one per bulldozer, burning, dug, the extra observation planes, the state planes."""
+        one per bulldozer, burning, dug, the map's extra planes, the state planes."""
         own = tuple(f"bulldozer_{k}" for k in range(self.n_bulldozers)) + ("burning", "dug")
-        return own + self.observation_planes + self.state_planes
+        return own + self.map_plane_names + self.state_planes
 
     @staticmethod
     def plane_high(name: str) -> float:

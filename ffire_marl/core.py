@@ -22,7 +22,7 @@ from ffire_marl.config import EXTRA_PLANES, FireConfig, ring_cells
 from ffire_marl.rng import stream_state
 from ffire_marl.rules import (ACTION_DELTAS, BEARINGS, BLOCKED, BURNING, BURNT, DIAGONAL_HEAT,
                               DUG, GRASS, N_ACTIONS, PLANE_BURNING, PLANE_DUG, PLANE_OTHERS,
-                              PLANE_SELF, TRAVERSABLE, Outcome, Rules, Scratch, State,
+                              PLANE_SELF, TRAVERSABLE, X_AGENT_0, Outcome, Rules, Scratch, State,
                               action_mask_kernel, observe_kernel, reset_kernel, step_kernel)
 from ffire_marl.terrain import TERRAIN_CODES, lattice_size
 
@@ -93,8 +93,20 @@ def _rules(config: FireConfig) -> Rules:
         r_burnout=float(config.burnout_reward), r_step=float(config.step_reward),
         r_house=float(config.house_reward), invert_dug=bool(config.invert_dug_plane),
         hide_offgrid=bool(config.hide_after_offgrid_move),
-        planes=np.array([EXTRA_PLANES.index(n) for n in config.observation_planes], np.int64),
+        planes=_plane_codes(config),
     )
+
+
+def _plane_codes(config: FireConfig) -> np.ndarray:
+    """The kernel's code of every extra plane in order: ``EXTRA_PLANES``' index, and for
+    the agent-id planes ``X_AGENT_0 + j`` (plane j is all ones in bulldozer j's view)."""
+    codes = []
+    for name in config.observation_planes:
+        if name == "agent_id":
+            codes += [X_AGENT_0 + j for j in range(config.n_bulldozers)]
+        else:
+            codes.append(EXTRA_PLANES.index(name))
+    return np.array(codes, np.int64)
 
 
 class FireCore:

@@ -62,7 +62,8 @@ accepted; ``bool``, floats (even ``1.0``), strings and arrays of other shapes ra
 | 3 | the other living bulldozers (only when k > 1) |
 
 Then one plane per name of ``observation_planes`` (``non_burnable``, ``house``,
-``burnt``, ``fuel``: percent of the cell's starting fuel). ``env.plane_names`` lists the
+``burnt``, ``fuel``: percent of the cell's starting fuel; ``agent_id``: k planes, the
+observer's own all ones). ``env.plane_names`` lists the
 planes in order. Flattened, the paper's k = 1 observation has 3N² inputs (300 for
 N = 10). ``state()`` is the centralised view (``env.state_space``,
 ``env.state_plane_names``): one plane per bulldozer in ``possible_agents`` order (its
@@ -174,8 +175,8 @@ gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
   default gives the same episodes bit for bit.
 * v0, ffire_marl 0.4.0: ``dead_agents="stay"``; actions of dead bulldozers are ignored
   (they raised); ``state()`` has a plane per bulldozer and optional ``state_planes``;
-  ``infos[a]["alive"]``; for k > 1 a death on the containment step costs its penalty.
-  k = 1 gives the same episodes and rewards bit for bit.
+  ``infos[a]["alive"]``; the ``agent_id`` planes; for k > 1 a death on the containment
+  step costs its penalty. k = 1 gives the same episodes and rewards bit for bit.
 """
 
 from __future__ import annotations

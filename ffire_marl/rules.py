@@ -48,8 +48,9 @@ NEIGHBOURS = np.array([(0, -1), (0, 1), (1, 0), (-1, 0), (1, -1), (-1, -1), (1, 
                       dtype=np.int64)
 BEARINGS = (0.0, 180.0, 90.0, 270.0, 45.0, 315.0, 135.0, 225.0)
 DIAGONAL_HEAT = 1.0 / math.sqrt(2.0)
-# extra observation planes, by code (config.EXTRA_PLANES order)
-X_NON_BURNABLE, X_HOUSE, X_BURNT, X_FUEL = 0, 1, 2, 3
+# extra observation planes, by code (config.EXTRA_PLANES order); agent-id plane j is
+# code X_AGENT_0 + j
+X_NON_BURNABLE, X_HOUSE, X_BURNT, X_FUEL, X_AGENT_0 = 0, 1, 2, 3, 4
 TRAVERSABLE = np.array([v[2] for v in KINDS.values()], np.bool_)
 
 # The kernels allocate nothing, so they run without numba's reference counting
@@ -572,7 +573,11 @@ def observe_bulldozer(s, p, b, k, o):
             if K > 1:
                 o[PLANE_OTHERS, y, x] = 0
             for i in range(p.planes.shape[0]):
-                o[first_extra + i, y, x] = extra_plane(s, p.planes[i], b, y, x)
+                code = p.planes[i]
+                if code >= X_AGENT_0:  # the observer's own id plane is all ones
+                    o[first_extra + i, y, x] = 1 if code - X_AGENT_0 == k else 0
+                else:
+                    o[first_extra + i, y, x] = extra_plane(s, code, b, y, x)
     if alive[b, k] and not hidden[b, k]:
         o[PLANE_SELF, pos[b, k, 1], pos[b, k, 0]] = 1
     if K > 1:

@@ -43,15 +43,17 @@ def state_space(config: FireConfig) -> Box:
 def global_state(core: FireCore, b: int = 0) -> np.ndarray:
     """The centralised state of env ``b`` of ``core``: a fresh array."""
     cfg = core.config
-    K, n_extra = core.n_bulldozers, len(cfg.observation_planes)
+    K, maps = core.n_bulldozers, cfg.map_plane_names
+    n_extra = len(maps)
     obs = core.observe()[b, 0]  # the map's planes are the same in every bulldozer's view
     st = np.zeros(state_space(cfg).shape, state_dtype(cfg))
     for k in np.flatnonzero(core.alive[b]):
         x, y = core.pos[b, k]
         st[k, y, x] = 1
     st[K:K + 2] = obs[1:3]
-    if n_extra:
-        st[K + 2:K + 2 + n_extra] = obs[obs.shape[0] - n_extra:]
+    names = cfg.plane_names
+    for i, name in enumerate(maps):  # the agent-id planes are the observer's, not the map's
+        st[K + 2 + i] = obs[names.index(name)]
     arrays = {"temperature": core.temperature, "fuel_left": core.fuel}
     for i, name in enumerate(cfg.state_planes):
         st[K + 2 + n_extra + i] = arrays[name][b]

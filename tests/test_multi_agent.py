@@ -124,3 +124,19 @@ def test_a_masked_policy_never_dies():
             deaths += sum(info["died"] for info in infos.values())
             steps += 1
     assert steps > 1000 and deaths == 0
+
+
+def test_agent_id_planes_tell_a_shared_network_which_bulldozer_it_is():
+    kw = dict(n_bulldozers=3, observation_planes=("burnt", "agent_id"), dead_agents="stay")
+    env = forest_fire_v0.parallel_env(**kw)
+    assert env.plane_names == ["self", "burning", "dug", "others", "burnt",
+                               "agent_0", "agent_1", "agent_2"]
+    assert env.state_plane_names == ["bulldozer_0", "bulldozer_1", "bulldozer_2", "burning",
+                                     "dug", "burnt"]  # the id planes are the observer's
+    obs, _ = env.reset(seed=0)
+    for k, a in enumerate(env.possible_agents):
+        ids = obs[a][5:]
+        assert ids[k].all() and ids.sum() == 100  # its own plane all ones, the others zero
+        assert env.observation_space(a).contains(obs[a])
+    assert env.state().shape == env.state_space.shape == (6, 10, 10)
+    parallel_api_test(forest_fire_v0.parallel_env(**kw, max_cycles=50), num_cycles=100)

@@ -109,3 +109,13 @@ def test_an_env_the_trainer_cannot_use_is_named():
         Trainer(K2, lcfg, [0], episodes=2).load_state_dict(Trainer(fire, lcfg, [0], episodes=2).state_dict())
     with pytest.raises(TrainerError, match=r"\['fuel'\] are not binary"):
         Trainer(FireConfig(observation_planes=("burnt", "fuel")), lcfg, [0], episodes=2)
+
+
+def test_the_agent_id_planes_widen_the_shared_network_and_train():
+    fire = FireConfig(n_bulldozers=2, max_cycles=40, observation_planes=("agent_id",))
+    tr = Trainer(fire, LearnerConfig.for_algo("dueling-q", batch_size=8), [0], episodes=3)
+    assert tr.D == (4 + 2) * 10 * 10
+    run(tr, 60)
+    assert tr.updates > 0
+    x = tr._obs[0].reshape(2, -1)
+    assert x[0, 400:500].all() and not x[0, 500:].any() and x[1, 500:].all()

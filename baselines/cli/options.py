@@ -58,11 +58,18 @@ def add_config_arguments(parser: argparse.ArgumentParser, *, multi_agent: bool =
                        help="bulldozers per environment (default 1, the paper)")
         g.add_argument("--reward-sharing", choices=REWARD_SHARINGS, default=None,
                        help="k > 1: 'team' (default) or 'individual' death penalty")
+        g.add_argument("--agent-id-planes", action="store_true", default=None,
+                       help="k extra observation planes, the observer's own all ones "
+                            "(observation_planes=('agent_id',)), so a shared network can "
+                            "tell the bulldozers apart")
 
 
 def given_fire_flags(args: argparse.Namespace) -> dict:
     """The rule fields the command line set explicitly."""
-    return {k: getattr(args, k) for k in FIRE_FLAGS if getattr(args, k, None) is not None}
+    out = {k: getattr(args, k) for k in FIRE_FLAGS if getattr(args, k, None) is not None}
+    if getattr(args, "agent_id_planes", None):
+        out["observation_planes"] = ("agent_id",)
+    return out
 
 
 def config_from_args(args: argparse.Namespace) -> FireConfig:
