@@ -66,18 +66,30 @@ def test_one_transition_per_living_bulldozer_and_a_terminal_death():
     assert seen_death
 
 
-def test_a_team_episode_return_is_the_sum_of_its_bulldozers_rewards():
-    tr = Trainer(K2, LearnerConfig.for_algo("q"), [5], episodes=1)
+def test_a_team_episode_return_is_the_team_reward_as_the_baseline_counts_it():
+    for seed in range(20):  # the first episode with a death: the dead one's 0 is not counted
+        total, deaths, ended = one_episode_beside_the_trainer(seed)
+        if deaths:
+            assert ended[2] == pytest.approx(total, abs=1e-9) and ended[4]
+            return
+    pytest.fail("no bulldozer died in 20 episodes")
+
+
+def one_episode_beside_the_trainer(seed: int):
+    """(the living bulldozers' team reward summed over the episode, deaths, the
+    trainer's row of that episode)."""
+    tr = Trainer(K2, LearnerConfig.for_algo("q"), [seed], episodes=1)
     tr.start()
     env = ForestFireVectorEnv(1, config=K2, autoreset_mode="Disabled")
-    env.reset(seed=[stream_seed(5, Stream.ENV)])
-    total, ended, deaths = 0.0, [], 0
+    env.reset(seed=[stream_seed(seed, Stream.ENV)])
+    total, ended, deaths, alive = 0.0, [], 0, np.ones(2, bool)
     while not ended:
         _, rew, _, _, info = env.step(tr.act.reshape(-1).copy())  # the trainer's next actions
-        total += float(rew.sum())
+        total += float(rew[alive].mean())
+        alive = info["alive"].copy()
         deaths += int(info["died"].sum())
         ended = tr.step()
-    assert ended[0][2] == total and ended[0][4] == (deaths > 0)
+    return total, deaths, ended[0]
 
 
 def twin_envs(R: int, fire: FireConfig):

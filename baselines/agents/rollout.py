@@ -126,6 +126,15 @@ def run_episodes(policy: Policy, config: FireConfig, episodes: int, *, num_envs:
     return log.result(time.perf_counter() - t0)
 
 
+def team_reward(rewards: np.ndarray, alive_before: np.ndarray) -> np.ndarray:
+    """(B,) a step's team reward from the bulldozers' rewards (B, k): the mean over those
+    alive at its start (the team reward itself under ``reward_sharing="team"``; at k = 1
+    the bulldozer's reward). An episode's return is the sum of these, for every k."""
+    if rewards.shape[1] == 1:
+        return rewards[:, 0]
+    return (rewards * alive_before).sum(axis=1) / np.maximum(alive_before.sum(axis=1), 1)
+
+
 class RunningEpisodes:
     """The running episode of each of n envs (or runs): its return, its length in steps
     and whether a bulldozer died in it."""
@@ -164,15 +173,9 @@ class _Recorder:
     def step(self, core: FireCore, actions: np.ndarray) -> np.ndarray:
         """Step ``core``; returns the envs whose episode ended, their rows recorded."""
         running = ~core.done
-        if core.n_bulldozers == 1:
-            res = core.step(actions)
-            r = res.rewards[:, 0]
-        else:
-            alive0 = core.alive.copy()
-            res = core.step(actions)
-            n_alive = alive0.sum(axis=1)
-            r = (res.rewards * alive0).sum(axis=1) / np.maximum(n_alive, 1)
-        self.running.add(running, r, res.died.any(axis=1))
+        alive0 = core.alive.copy()
+        res = core.step(actions)
+        self.running.add(running, team_reward(res.rewards, alive0), res.died.any(axis=1))
         self.contained_step[res.newly_contained] = self.running.length[res.newly_contained]
         self.log.total_steps += int(running.sum())
         idx = np.flatnonzero(res.terminated | res.truncated)

@@ -15,8 +15,9 @@ that passes :func:`check_env` will do). With k bulldozers the run's one network 
 shared by them: each acts on its own observation, and each living bulldozer's
 transition goes into the run's replay, bulldozer by bulldozer; a dead bulldozer's last
 transition is terminal, and it stores nothing until the episode ends. The reward is the
-one the env pays each bulldozer (the team's, by default). An episode's return is the sum
-of all its bulldozers' rewards (at k = 1, the paper's return).
+one the env pays each bulldozer (the team's, by default). An episode's return is the
+team's, as ``ffire baseline`` and ``ffire evaluate`` count it
+(:func:`baselines.agents.rollout.team_reward`; at k = 1, the paper's return).
 
 Per step, for every playing run: act (ε-greedy, batched over runs and bulldozers) ->
 env step -> (SARSA: choose a' in s' now, with the same ε-greedy policy; it is the action
@@ -57,7 +58,7 @@ from gymnasium.spaces import Discrete
 from gymnasium.vector import AutoresetMode
 
 from baselines.agents.demos import generate_demos
-from baselines.agents.rollout import RunningEpisodes
+from baselines.agents.rollout import RunningEpisodes, team_reward
 from baselines.learning.config import LearnerConfig, mixer_problem
 from baselines.learning.learner import StackedLearner
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
@@ -226,8 +227,8 @@ class Trainer:
         one's is taken), the team's done (terminated) and the alive masks before
         (``acting``) and after (those still playing: alive, the episode not over)."""
         if self.vdn:
-            team_reward = out.rewards[np.arange(self.R), acting.argmax(axis=1)]
-            self.replay.add(active, self._obs, self.act, team_reward, out.next_obs, a2,
+            reward = out.rewards[np.arange(self.R), acting.argmax(axis=1)]
+            self.replay.add(active, self._obs, self.act, reward, out.next_obs, a2,
                             out.terminated, acting, acting & ~out.final)
             return
         for i in range(self.k):
@@ -245,7 +246,8 @@ class Trainer:
         truncated = np.asarray(trunc, np.bool_).reshape(R, k)[:, 0]
         contained = np.asarray(info.get("contained", np.zeros(R * k)), np.bool_).reshape(R, k)[:, 0]
         return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rewards,
-                       team_reward=np.asarray(rew, np.float64).reshape(R, k).sum(axis=1),
+                       team_reward=team_reward(np.asarray(rew, np.float64).reshape(R, k),
+                                               self.alive),
                        died=died, alive=alive, final=died | terminated[:, None],
                        terminated=terminated, done=terminated | truncated, contained=contained)
 
@@ -352,7 +354,7 @@ class EnvStep:
 
     next_obs: np.ndarray     # (R, k, C, N, N)
     rewards: np.ndarray      # (R, k) float32, each bulldozer's
-    team_reward: np.ndarray  # (R,) the sum over the bulldozers: the episode return's step
+    team_reward: np.ndarray  # (R,) the team's reward (rollout.team_reward): the return's step
     died: np.ndarray         # (R, k) entered fire on this step
     alive: np.ndarray        # (R, k) alive after it
     final: np.ndarray        # (R, k) this bulldozer's last transition: it died or the episode terminated
