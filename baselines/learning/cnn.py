@@ -39,6 +39,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from baselines.learning.networks import FlatLayout
 from ffire_marl.core import N_ACTIONS
 
 KERNEL = 3
@@ -54,7 +55,7 @@ class CNNCache:
     q: torch.Tensor  # (R, B, A), attached to the graph
 
 
-class StackedCNN:
+class StackedCNN(FlatLayout):
     """Shapes and maths of R stacked CNN value nets; the parameters live outside.
 
     The same interface as :class:`~baselines.learning.networks.StackedMLP` (``views``,
@@ -76,14 +77,7 @@ class StackedCNN:
         self.n_inputs = n_inputs
         if n_inputs is not None:
             self.grid_size(n_inputs)
-        self.shapes = dict(self._layout())
-        self.offsets: dict[str, tuple[int, int]] = {}
-        o = 0
-        for name, shape in self.shapes.items():
-            self.offsets[name] = (o, o + math.prod(shape))
-            o += math.prod(shape)
-        self.n_params = o
-        self._views: dict = {}
+        self._set_layout(self._layout())
 
     def _layout(self) -> list[tuple[str, tuple[int, ...]]]:
         C, (c1, c2), A, k = self.n_planes, self.channels, self.n_actions, KERNEL
@@ -101,34 +95,10 @@ class StackedCNN:
         return N
 
     # -- parameter tensors ---------------------------------------------------------------
-    def zeros(self, n_runs: int | None = None) -> torch.Tensor:
-        return torch.zeros(self.n_runs if n_runs is None else n_runs, self.n_params)
-
-    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Named views of a ``(R, P)`` tensor: kernels ``(R, out, in, 3, 3)``, conv biases
-        ``(R, out)``, head weights ``(R, 32, out)`` and biases ``(R, 1, out)`` (ready for
-        ``baddbmm``)."""
-        key = id(flat)
-        cached = self._views.get(key)
-        if cached is not None and cached[0] is flat:
-            return cached[1]
-        out = self._cut(flat)
-        if len(self._views) > 16:
-            self._views.clear()
-        self._views[key] = (flat, out)
-        return out
-
-    def _cut(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
-        if flat.dim() != 2 or flat.shape[1] != self.n_params:
-            raise ValueError(f"expected an (R, {self.n_params}) tensor, got {tuple(flat.shape)}")
-        R = flat.shape[0]
-        out = {}
-        for name, (a, b) in self.offsets.items():
-            shape = self.shapes[name]
-            if name in _HEAD_BIASES:  # (R, 1, out), broadcast over the batch by baddbmm
-                shape = (1,) + shape
-            out[name] = flat[:, a:b].view(R, *shape)
-        return out
+    def _view_shape(self, name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
+        """Kernels ``(out, in, 3, 3)``, conv biases ``(out,)``, head weights ``(32, out)``
+        and head biases ``(1, out)`` (broadcast over the batch by ``baddbmm``)."""
+        return (1,) + shape if name in _HEAD_BIASES else shape
 
     def init_glorot(self, generators: list[torch.Generator]) -> torch.Tensor:
         """A fresh ``(R, P)`` parameter tensor: Glorot-uniform weights, zero biases.
@@ -187,7 +157,7 @@ class StackedCNN:
         :meth:`backward` (built against a detached alias of ``params``)."""
         leaf = params.detach().requires_grad_(True)
         with torch.enable_grad():
-            q = self._q(self._cut(leaf), x)
+            q = self._q(self.cut(leaf), x)
         return q.detach(), CNNCache(params=leaf, q=q)
 
     def q_values(self, params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:

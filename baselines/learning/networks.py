@@ -42,7 +42,53 @@ class ForwardCache:
     h: torch.Tensor  # (R, B, hidden_total) sigmoid activations
 
 
-class StackedMLP:
+class FlatLayout:
+    """Named parameter blocks of R stacked runs in one flat ``(R, P)`` tensor, in order;
+    :meth:`views` cuts any tensor of that layout into named views (cached for the
+    long-lived ones). A net sets its blocks with :meth:`_set_layout` and says how each is
+    viewed with :meth:`_view_shape`."""
+
+    def _set_layout(self, shapes: list[tuple[str, tuple[int, ...]]]) -> None:
+        self.shapes = dict(shapes)
+        self.offsets: dict[str, tuple[int, int]] = {}
+        o = 0
+        for name, shape in shapes:
+            n = math.prod(shape)
+            self.offsets[name] = (o, o + n)
+            o += n
+        self.n_params = o
+        # views of long-lived tensors (online/target/gradient) are cut once
+        self._views: dict = {}
+
+    def _view_shape(self, name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
+        """The shape (after the run axis) block ``name`` is viewed with."""
+        return shape
+
+    def zeros(self, n_runs: int | None = None) -> torch.Tensor:
+        return torch.zeros(self.n_runs if n_runs is None else n_runs, self.n_params)
+
+    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Named views of a ``(R, P)`` tensor (see :meth:`_view_shape`)."""
+        key = id(flat)
+        cached = self._views.get(key)
+        if cached is not None and cached[0] is flat:
+            return cached[1]
+        out = self.cut(flat)
+        if len(self._views) > 16:
+            self._views.clear()
+        self._views[key] = (flat, out)
+        return out
+
+    def cut(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`views` without the cache (for a tensor that lives one call)."""
+        if flat.dim() != 2 or flat.shape[1] != self.n_params:
+            raise ValueError(f"expected an (R, {self.n_params}) tensor, got {tuple(flat.shape)}")
+        R = flat.shape[0]
+        return {name: flat[:, a:b].view(R, *self._view_shape(name, self.shapes[name]))
+                for name, (a, b) in self.offsets.items()}
+
+
+class StackedMLP(FlatLayout):
     """Shapes and maths of R stacked two-layer MLPs; the parameters live outside.
 
     The object holds no parameters itself: :meth:`views` cuts any ``(R, P)`` tensor
@@ -62,43 +108,13 @@ class StackedMLP:
                       ("Wa", (H, A)), ("ba", (A,))]
         else:
             shapes = [("W1", (D, H)), ("b1", (H,)), ("W2", (H, A)), ("b2", (A,))]
-        self.shapes = dict(shapes)
-        self.offsets: dict[str, tuple[int, int]] = {}
-        o = 0
-        for name, shape in shapes:
-            n = math.prod(shape)
-            self.offsets[name] = (o, o + n)
-            o += n
-        self.n_params = o
+        self._set_layout(shapes)
         self.hidden_total = 2 * H if dueling else H
-        # views of long-lived tensors (online/target/gradient) are cut once
-        self._views: dict = {}
 
     # -- parameter tensors ---------------------------------------------------------------
-    def zeros(self, n_runs: int | None = None) -> torch.Tensor:
-        return torch.zeros(self.n_runs if n_runs is None else n_runs, self.n_params)
-
-    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Named views of a ``(R, P)`` tensor: weights ``(R, fan_in, fan_out)``, biases
-        ``(R, 1, fan_out)`` (ready for ``baddbmm``)."""
-        key = id(flat)
-        cached = self._views.get(key)
-        if cached is not None and cached[0] is flat:
-            return cached[1]
-        if flat.dim() != 2 or flat.shape[1] != self.n_params:
-            raise ValueError(f"expected an (R, {self.n_params}) tensor, got {tuple(flat.shape)}")
-        R = flat.shape[0]
-        out = {}
-        for name, (a, b) in self.offsets.items():
-            shape = self.shapes[name]
-            if len(shape) == 1:
-                out[name] = flat[:, a:b].view(R, 1, shape[0])
-            else:
-                out[name] = flat[:, a:b].view(R, *shape)
-        if len(self._views) > 16:
-            self._views.clear()
-        self._views[key] = (flat, out)
-        return out
+    def _view_shape(self, name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
+        """Weights ``(fan_in, fan_out)``, biases ``(1, fan_out)`` (ready for ``baddbmm``)."""
+        return (1,) + shape if len(shape) == 1 else shape
 
     def init_glorot(self, generators: list[torch.Generator]) -> torch.Tensor:
         """A fresh ``(R, P)`` parameter tensor: Glorot-uniform weights, zero biases.

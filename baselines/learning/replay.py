@@ -331,13 +331,18 @@ class StackedReplay:
             d[k] = getattr(self, k)[:, :used].copy()
         return d
 
-    def load_state_dict(self, d: dict) -> None:
+    def check_state(self, d: dict) -> None:
+        """ValueError unless state ``d`` fits this replay (capacity, mode, observation size,
+        agents per transition)."""
         if (int(d["capacity"]), d["mode"], int(d["obs_dim"])) != (self.capacity, self.mode,
                                                                   self.obs_dim):
             raise ValueError("replay state was saved with another capacity/mode/obs size")
         if int(d.get("agents", 1)) != self.agents:
             raise ValueError(f"replay state was saved with {int(d.get('agents', 1))} agent(s) "
                              f"per transition, this replay has {self.agents} (another mixer)")
+
+    def load_state_dict(self, d: dict) -> None:
+        self.check_state(d)
         self.unbounded[:] = np.asarray(d["unbounded"])
         self.count[:] = np.asarray(d["count"])
         self._alloc(int(d["slots"]))

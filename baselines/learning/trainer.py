@@ -241,13 +241,12 @@ class Trainer:
         died = np.asarray(info["died"], np.bool_).reshape(R, k)
         alive = (np.asarray(info["alive"], np.bool_).reshape(R, k) if "alive" in info
                  else ~died)  # a one-bulldozer env without the key: alive until it dies
-        rewards = np.asarray(rew).reshape(R, k).astype(np.float32)
+        rew = np.asarray(rew, np.float64).reshape(R, k)
         terminated = np.asarray(term, np.bool_).reshape(R, k)[:, 0]
         truncated = np.asarray(trunc, np.bool_).reshape(R, k)[:, 0]
         contained = np.asarray(info.get("contained", np.zeros(R * k)), np.bool_).reshape(R, k)[:, 0]
-        return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rewards,
-                       team_reward=team_reward(np.asarray(rew, np.float64).reshape(R, k),
-                                               self.alive),
+        return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rew.astype(np.float32),
+                       team_reward=team_reward(rew, self.alive),
                        died=died, alive=alive, final=died | terminated[:, None],
                        terminated=terminated, done=terminated | truncated, contained=contained)
 
@@ -321,14 +320,10 @@ class Trainer:
             raise TrainerError(f"the state was saved for observations of shape "
                                f"{np.shape(d['obs'])}, this trainer's are {self._obs.shape} "
                                "(another grid, planes or number of bulldozers)")
-        saved_agents = int(d["replay"].get("agents", 1))
-        if saved_agents != self.replay.agents:
-            raise TrainerError(f"the state was saved with {saved_agents} bulldozer(s) per replay "
-                               f"transition, this trainer stores {self.replay.agents} "
-                               f"(mixer={self.lcfg.mixer!r}: another mixer)")
-        try:  # first: nothing is restored from a state that holds another network
-            self.learner.load_state_dict(d["learner"])
-        except ValueError as e:  # a CNN checkpoint loaded as an MLP, ...
+        try:  # first: nothing is restored from a state of another replay or network
+            self.replay.check_state(d["replay"])  # another mixer, capacity, ...
+            self.learner.load_state_dict(d["learner"])  # a CNN checkpoint as an MLP, ...
+        except ValueError as e:
             raise TrainerError(str(e)) from None
         self.iteration = int(d["iteration"])
         self.started = bool(d["started"])
