@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from baselines.agents.rollout import team_reward
 from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import StackedLearner
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
@@ -272,9 +273,10 @@ class DirectTrainer(Trainer):
         core.observe(self._next)
         term = res.terminated
         return EnvStep(next_obs=self._next, rewards=res.rewards.astype(np.float32),
-                       team_reward=res.rewards.sum(axis=1), died=res.died,
+                       team_reward=team_reward(res.rewards, self.alive), died=res.died,
                        alive=core.alive.copy(), final=res.died | term[:, None],
-                       done=term | res.truncated, contained=core.contained.copy())
+                       terminated=term, done=term | res.truncated,
+                       contained=core.contained.copy())
 
 
 def adapter_cost(algo: str, k: int, steps: int = 400, rounds: int = 5) -> tuple[float, float]:
