@@ -19,7 +19,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("baselines.cli.train", "train one of the four value-based learners over several seeds"),
     "evaluate": ("baselines.cli.evaluate", "evaluate the greedy policy of a training checkpoint"),
     "reproduce": ("baselines.cli.reproduce", "run the paper's experiment grid (resumable)"),
-    "report": ("baselines.cli.report", "tables and figures of a reproduce folder, beside the paper's"),
+    "benchmark": ("baselines.cli.benchmark", "run the multi-bulldozer benchmark (resumable)"),
+    "report": ("baselines.cli.report", "the report of a reproduce folder (beside the paper's) "
+               "or, with --suite multi, of a benchmark folder"),
     "plot": ("baselines.cli.plot", "the learning curve of an `ffire train` folder as a PNG"),
     "early": ("baselines.cli.early", "early learning beside the authors' logged runs"),
 }

@@ -62,6 +62,20 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
     result_path = root / RESULTS / f"{setting.name}.json"
     if result_path.exists():
         return json.loads(result_path.read_text())
+    stats = train_or_resume(run_dir, cfg)
+    summary = summarize_run_dir(run_dir, cfg, last)
+    result = dict(kind="learner", setting=setting.name, grid_size=setting.grid_size,
+                  demos=setting.demos, algo=setting.algo, episodes=cfg["episodes"],
+                  fire_config=cfg["fire_config"], learner=cfg["learner"],
+                  wall_s=float(stats["elapsed_s"]), workers=cfg["workers"], **summary)
+    result_path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(result_path, result)
+    return result
+
+
+def train_or_resume(run_dir: Path, cfg: dict) -> dict:
+    """Train the run ``cfg`` in ``run_dir``, continuing it if it was started there (a run
+    there with other options is refused); returns ``train_run``'s summary."""
     resume = (run_dir / CONFIG).exists()
     if resume:
         saved = json.loads((run_dir / CONFIG).read_text())
@@ -71,15 +85,7 @@ def run_setting(root: str, setting: Setting, cfg: dict, last: int) -> dict:
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(run_dir / CONFIG, cfg)
-    stats = train_run(run_dir, cfg, resume=resume, progress=False)
-    summary = summarize_run_dir(run_dir, cfg, last)
-    result = dict(kind="learner", setting=setting.name, grid_size=setting.grid_size,
-                  demos=setting.demos, algo=setting.algo, episodes=cfg["episodes"],
-                  fire_config=cfg["fire_config"], learner=cfg["learner"],
-                  wall_s=float(stats["elapsed_s"]), workers=cfg["workers"], **summary)
-    result_path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(result_path, result)
-    return result
+    return train_run(run_dir, cfg, resume=resume, progress=False)
 
 
 def run_baseline_setting(root: Path, grid_size: int, seeds: int, episodes: int, last: int,
@@ -173,11 +179,13 @@ class LocalBackend:
     (a killed grid must not leave trainers behind that a restarted grid would race for
     the same run folders)."""
 
-    def __init__(self, root: Path, configs: dict, last: int, todo: list[Setting], jobs: int):
+    def __init__(self, job, todo: list, args, jobs: int):
+        """``job(*args(item))`` runs each item of ``todo`` (``job`` and the arguments
+        must pickle)."""
         ctx = multiprocessing.get_context("spawn")  # torch and numba do not like fork
         self.pool = cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
                                            initializer=set_parent_death_signal)
-        self.root, self.configs, self.last, self.jobs = root, configs, last, max(1, jobs)
+        self.job, self.args, self.jobs = job, args, max(1, jobs)
         self.queue = list(todo)
         self.running: dict = {}
 
@@ -185,13 +193,12 @@ class LocalBackend:
     def busy(self) -> bool:
         return bool(self.running or self.queue)
 
-    def wait(self, timeout: float) -> list[tuple[Setting, dict]]:
+    def wait(self, timeout: float) -> list[tuple[object, dict]]:
         # submitted only as a process frees: the pool would otherwise hand one more to a
         # worker whose setting a Ctrl-C just stopped, and start it
         while self.queue and len(self.running) < self.jobs:
             s = self.queue.pop(0)
-            self.running[self.pool.submit(run_setting, str(self.root), s, self.configs[s],
-                                          self.last)] = s
+            self.running[self.pool.submit(self.job, *self.args(s))] = s
         done, _ = cf.wait(list(self.running), timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return [(self.running.pop(f), f.result()) for f in done]
 
@@ -211,21 +218,20 @@ class LocalBackend:
 class RayBackend:
     """Every setting submitted at once as a Ray task; Ray schedules them by their CPUs."""
 
-    def __init__(self, root: Path, configs: dict, last: int, todo: list[Setting], cpus: int,
-                 address: str | None):
+    def __init__(self, job, todo: list, args, cpus: int, address: str | None):
         import ray
 
         if not ray.is_initialized():
             ray.init(address=address)
         self.ray = ray
-        remote = ray.remote(num_cpus=cpus)(run_setting)
-        self.running = {remote.remote(str(root), s, configs[s], last): s for s in todo}
+        remote = ray.remote(num_cpus=cpus)(job)
+        self.running = {remote.remote(*args(s)): s for s in todo}
 
     @property
     def busy(self) -> bool:
         return bool(self.running)
 
-    def wait(self, timeout: float) -> list[tuple[Setting, dict]]:
+    def wait(self, timeout: float) -> list[tuple[object, dict]]:
         ready, _ = self.ray.wait(list(self.running), num_returns=len(self.running),
                                  timeout=timeout)
         return [(self.running.pop(r), self.ray.get(r)) for r in ready]
@@ -266,10 +272,11 @@ def reproduce(root: Path, settings: list[Setting], *, seeds: int, episodes: int,
     for n in sorted({s.grid_size for s in settings}):
         run_baseline_setting(root, n, seeds, episodes, last, options["fire"])
     todo = [s for s in settings if not (root / RESULTS / f"{s.name}.json").exists()]
+    args = lambda s: (str(root), s, configs[s], last)  # noqa: E731
     if backend == "ray":
-        runner = RayBackend(root, configs, last, todo, min(workers, seeds), ray_address)
+        runner = RayBackend(run_setting, todo, args, min(workers, seeds), ray_address)
     else:
-        runner = LocalBackend(root, configs, last, todo, jobs)
+        runner = LocalBackend(run_setting, todo, args, jobs)
     try:
         _run(runner, root, settings, todo, seeds * episodes, clock, progress)
     finally:
@@ -301,31 +308,39 @@ class _WallClock:
 def _run(runner, root: Path, settings: list[Setting], todo: list[Setting],
          episodes_per_setting: int, clock: _WallClock, progress: bool) -> None:
     """Wait for the runner's settings, with a progress bar over their episodes."""
+    drive(runner, clock, progress, unit="ep", total=len(todo) * episodes_per_setting,
+          items=len(settings), finished_before=len(settings) - len(todo),
+          units_done=lambda done, running: len(done) * episodes_per_setting + sum(
+              _episodes_done(root, s) for s in running))
+
+
+def drive(runner, clock: _WallClock, progress: bool, *, unit: str, total: int, items: int,
+          finished_before: int, units_done) -> dict:
+    """Wait for every job of ``runner``, with a progress bar of ``total`` units
+    (``units_done(finished results, running items)``); returns the results by item.
+    Ctrl-C, SIGTERM or a job's error stops the running jobs (each checkpoints)."""
     from tqdm import tqdm
 
-    results: dict[str, dict] = {}
-    bar = tqdm(total=len(todo) * episodes_per_setting, disable=not progress, unit="ep",
-               dynamic_ncols=True, desc=f"{len(settings) - len(todo)}/{len(settings)} settings done")
+    results: dict = {}
+    bar = tqdm(total=total, disable=not progress, unit=unit, dynamic_ncols=True)
     try:
         with sigterm_interrupts():
             while runner.busy:
-                for s, result in runner.wait(timeout=2.0):
-                    results[s.name] = result
+                for item, result in runner.wait(timeout=2.0):
+                    results[item] = result
                 clock.tick()
                 running = list(runner.running.values())
-                bar.set_description(f"{len(settings) - len(todo) + len(results)}/"
-                                    f"{len(settings)} settings done")
-                done = len(results) * episodes_per_setting + sum(
-                    _episodes_done(root, s) for s in running)
-                bar.update(max(0, done - bar.n))
+                bar.set_description(f"{finished_before + len(results)}/{items} done")
+                bar.update(max(0, units_done(results, running) - bar.n))
                 bar.set_postfix_str(", ".join(s.name for s in running))
     except BaseException:
-        # Ctrl-C, SIGTERM, or a setting failed: stop the others now rather than wait hours
+        # Ctrl-C, SIGTERM, or a job failed: stop the others now rather than wait hours
         # for them; each writes a checkpoint and resumes from it when the grid runs again
         runner.stop()
         raise
     finally:
         bar.close()
+    return results
 
 
 def _episodes_done(root: Path, setting: Setting) -> int:

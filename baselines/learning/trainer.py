@@ -76,6 +76,7 @@ class Stream(IntEnum):
     INIT = 3
     DEMOS = 4
     BASELINE = 5
+    EVAL = 6  # the benchmark's greedy episodes (the same env seeds for every learner)
 
 
 def stream_words(seed: int, stream: Stream) -> list[int]:
@@ -97,8 +98,10 @@ class Trainer:
     """R stacked runs of one learner configuration; see the module docstring."""
 
     def __init__(self, fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
-                 demos=None, env=None):
-        """``demos``: None, an int (episodes generated per run), or a Transitions object
+                 demos=None, env=None, demo_policy: str | None = None):
+        """``demos``: None, an int (episodes generated per run, by ``demo_policy``:
+        ``"clockwise"`` or ``"team"``, None for the default of
+        :func:`~baselines.agents.demos.default_policy`), or a Transitions object
         (the same transitions prefilled into every run). ``env``: the vector env to train
         on (default: a :class:`ForestFireVectorEnv` of ``fire`` with one fire per run); see
         :func:`check_env` for what another env must offer."""
@@ -131,7 +134,7 @@ class Trainer:
                                     agents=agents)
         self.streams = RunStreams([stream_words(s, Stream.AGENT) for s in self.seeds])
         self.batch = Batch(R, learner.batch_size, self.D, agents=agents)
-        self._prefill(demos)
+        self._prefill(demos, demo_policy)
 
         self.iteration = 0
         self.episodes_done = np.zeros(R, np.int64)
@@ -145,13 +148,14 @@ class Trainer:
         self._a2 = np.zeros((R, k), np.int64)
         self._x = torch.zeros(R, k, self.D)
 
-    def _prefill(self, demos) -> None:
+    def _prefill(self, demos, policy: str | None) -> None:
         self.demo_transitions = np.zeros(self.R, np.int64)
         if demos is None or (isinstance(demos, (int, np.integer)) and demos == 0):
             return
         if isinstance(demos, (int, np.integer)):
             for r, s in enumerate(self.seeds):
-                tr = generate_demos(self.fire, int(demos), seed=stream_seed(s, Stream.DEMOS))
+                tr = generate_demos(self.fire, int(demos), seed=stream_seed(s, Stream.DEMOS),
+                                    policy=policy)
                 self._prefill_run(r, tr)
         else:
             for r in range(self.R):

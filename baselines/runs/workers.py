@@ -105,7 +105,8 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
         state = _worker_checkpoint_ok(ckpt_path, cfg, seeds)
     try:
         trainer = Trainer(fire, lcfg, seeds, cfg["episodes"],
-                          demos=None if state is not None else _load_demos_arg(cfg, fire))
+                          demos=None if state is not None else _load_demos_arg(cfg, fire),
+                          demo_policy=cfg["demos"].get("policy"))
         if state is not None:
             trainer.load_state_dict(state["trainer"])
     except TrainerError as e:

@@ -1,0 +1,174 @@
+"""The multi-bulldozer benchmark as data: its scenarios, learners, cells and protocol.
+
+A *cell* is (scenario, grid size N, bulldozers k, learner). The benchmark
+(``docs/multi_bulldozer.md``) is every cell of :func:`cells`: the two scenarios x
+k in {1, 2, 4} x N in {14, 20} x the learners, less the cuts the budget made
+(:data:`LEARNERS`: each learner's N and k). Each cell runs ``seeds`` seeds.
+
+The rules of a cell (:func:`fire_config`): the scenario's fields on N x N with k
+bulldozers, ``max_cycles = N^2`` (a step limit no heuristic episode reaches, so that a
+wandering learner's episode still ends; BenchMARL needs one), and for the learners the
+binary planes only (the replay bit-packs observations) plus, at k > 1, the agent-id
+planes, so that a shared network can tell the bulldozers apart.
+
+The protocol (:class:`Protocol`): a value learner trains ``episodes`` episodes per seed
+after ``demos`` team demonstrations; a BenchMARL learner collects ``frames`` env steps per
+seed. Every cell's return is the mean of the last ``last_fraction`` of each seed's
+training episodes (a heuristic's: of its ``eval_episodes`` episodes), and the final policy
+of every seed plays ``eval_episodes`` greedy episodes for the outcome columns
+(containment, steps to containment, deaths, forest saved).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+
+from baselines.learning.config import LearnerConfig
+from ffire_marl.config import FireConfig
+
+SCENARIOS: dict[str, dict] = {
+    # wind drives the fire, it spreads diagonally and ignites anywhere: k matters
+    "wildland-wind": {"scenario": "wildland", "wind_speed": 3.0, "diagonal_spread": True,
+                      "heat_factor": 1.0, "observation_planes": ("non_burnable",)},
+    # the paper's fire: centred, no wind; one bulldozer already rings it in time
+    "paper": {},
+}
+"""Each benchmark scenario as ``FireConfig`` fields (``scenario`` names a
+:data:`ffire_marl.config.SCENARIOS` entry the rest override)."""
+
+
+@dataclass(frozen=True)
+class Learner:
+    name: str          # short name in cell names and on the command line
+    label: str         # as the report prints it
+    kind: str          # "heuristic" | "value" | "benchmarl"
+    options: tuple = ()  # (key, value) pairs: the LearnerConfig changes, the heuristic, ...
+    grid_sizes: tuple = (14, 20)  # the N it runs on
+    bulldozers: tuple = (1, 2, 4)  # the k it runs on
+
+    def option(self, key: str, default=None):
+        return dict(self.options).get(key, default)
+
+
+# The budget's cuts (docs/multi_bulldozer.md, "Budget"): the CNN trains about 10x slower
+# than the MLP on CPU, so it runs at k = 2 only and not on 32 x 32; BenchMARL's learners
+# collect about 200 frames/s, so they run on 14 x 14 only. The heuristics also run on
+# 32 x 32, the reference for larger grids.
+LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
+    Learner("team", "team heuristic", "heuristic", (("policy", "team"),), grid_sizes=(14, 20, 32)),
+    Learner("clockwise", "k clockwise agents", "heuristic", (("policy", "clockwise"),),
+            grid_sizes=(14, 20, 32)),
+    Learner("ds", "shared Dueling-SARSA", "value", (("algo", "dueling-sarsa"),)),
+    Learner("dq", "shared Dueling Q", "value", (("algo", "dueling-q"),)),
+    Learner("vdn-ds", "VDN Dueling-SARSA", "value", (("algo", "dueling-sarsa"), ("mixer", "vdn")),
+            bulldozers=(2, 4)),
+    Learner("cnn-ds", "CNN Dueling-SARSA", "value", (("algo", "dueling-sarsa"), ("net", "cnn")),
+            bulldozers=(2,)),
+    Learner("mappo", "MAPPO (BenchMARL)", "benchmarl", (("algorithm", "mappo"),), grid_sizes=(14,)),
+    Learner("qmix", "QMIX (BenchMARL)", "benchmarl", (("algorithm", "qmix"),), grid_sizes=(14,)),
+)}
+
+GRID_SIZES = (14, 20, 32)
+BULLDOZERS = (1, 2, 4)
+
+
+@dataclass(frozen=True)
+class Cell:
+    scenario: str
+    grid_size: int
+    n_bulldozers: int
+    learner: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}_N{self.grid_size}_k{self.n_bulldozers}_{self.learner}"
+
+    @classmethod
+    def from_name(cls, name: str) -> "Cell":
+        scenario, n, k, learner = name.rsplit("_", 3)
+        return cls(scenario, int(n[1:]), int(k[1:]), learner)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How long each kind of learner trains and how its cells are measured."""
+
+    seeds: int = 5                 # seeds per cell
+    episodes: int = 1000           # value learners: training episodes per seed
+    demos: int = 1000              # value learners: team demonstration episodes per seed
+    frames: int = 50_000           # BenchMARL learners: env steps collected per seed
+    eval_episodes: int = 200       # greedy episodes per seed (heuristics: their episodes)
+    last_fraction: float = 0.2     # the share of training episodes the return averages
+
+    def __post_init__(self):
+        for f in ("seeds", "episodes", "frames", "eval_episodes"):
+            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
+                raise ValueError(f"protocol {f} must be a positive integer, got {getattr(self, f)!r}")
+        if not isinstance(self.demos, int) or self.demos < 0:
+            raise ValueError(f"protocol demos must be an integer >= 0, got {self.demos!r}")
+        if not 0 < self.last_fraction <= 1:
+            raise ValueError(f"protocol last_fraction must be in (0, 1], got {self.last_fraction!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Protocol":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown protocol field(s) {sorted(unknown)}")
+        return cls(**d)
+
+
+def cells(scenarios=tuple(SCENARIOS), grid_sizes=GRID_SIZES, bulldozers=BULLDOZERS,
+          learners=tuple(LEARNERS)) -> list[Cell]:
+    """The benchmark's cells (each learner on its own N and k, :data:`LEARNERS`) in the
+    order they run: the heuristics first (seconds), then the learners, small N and k
+    before large."""
+    for name in learners:
+        if name not in LEARNERS:
+            raise ValueError(f"unknown learner {name!r}; choose from {tuple(LEARNERS)}")
+    for s in scenarios:
+        if s not in SCENARIOS:
+            raise ValueError(f"unknown scenario {s!r}; choose from {tuple(SCENARIOS)}")
+    heuristic = [n for n in learners if LEARNERS[n].kind == "heuristic"]
+    learned = [n for n in learners if LEARNERS[n].kind != "heuristic"]
+    return [Cell(s, n, k, name)
+            for group in (heuristic, learned) for n in sorted(grid_sizes) for k in sorted(bulldozers)
+            for s in scenarios for name in group
+            if n in LEARNERS[name].grid_sizes and k in LEARNERS[name].bulldozers]
+
+
+def fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
+    """The rules of a cell (module docstring), with ``changes`` (``--set``) applied."""
+    fields = dict(SCENARIOS[cell.scenario])
+    scenario = fields.pop("scenario", "paper")
+    learner = LEARNERS[cell.learner]
+    if learner.kind != "heuristic" and cell.n_bulldozers > 1:
+        fields["observation_planes"] = tuple(fields.get("observation_planes", ())) + ("agent_id",)
+    fields = dict(fields, grid_size=cell.grid_size, n_bulldozers=cell.n_bulldozers,
+                  max_cycles=cell.grid_size ** 2, **(changes or {}))
+    return FireConfig.from_scenario(scenario, **fields)
+
+
+def learner_config(cell: Cell, changes: dict | None = None) -> LearnerConfig:
+    """A value learner's config: its algorithm with the learner's changes, then ``changes``."""
+    learner = LEARNERS[cell.learner]
+    if learner.kind != "value":
+        raise ValueError(f"{cell.learner} is not a value learner")
+    fields = {k: v for k, v in learner.options if k != "algo"}
+    return LearnerConfig.for_algo(learner.option("algo"), **{**fields, **(changes or {})})
+
+
+def cell_identity(cell: Cell, protocol: Protocol, options: dict) -> dict:
+    """What determines a cell's results: its rules, its learner and the protocol
+    (``options``: ``{"fire": {...}, "learner": {...}}``, the ``--set`` changes)."""
+    learner = LEARNERS[cell.learner]
+    out = dict(cell=dataclasses.asdict(cell), fire_config=fire_config(cell, options["fire"]).to_dict(),
+               learner=dict(learner.options), protocol=protocol.to_dict())
+    if learner.kind == "value":
+        out["learner"] = learner_config(cell, options["learner"]).to_dict()
+    return json.loads(json.dumps(out))  # tuples as lists, as a stored result reads back
