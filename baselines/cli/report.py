@@ -1,5 +1,7 @@
 """``ffire report DIR``: Tables II–VII and Fig. 4 of a reproduce folder beside the
-paper's (:mod:`baselines.experiments.report`)."""
+paper's (:mod:`baselines.experiments.report`); with ``--suite multi``, the
+multi-bulldozer benchmark's report of a benchmark folder
+(:mod:`baselines.experiments.multi_report`)."""
 
 from __future__ import annotations
 
@@ -7,19 +9,27 @@ import argparse
 import sys
 from pathlib import Path
 
-from baselines.experiments.report import write_report
+SUITES = ("paper", "multi")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dir", metavar="DIR", help="a `ffire reproduce` folder (or a results folder)")
-    parser.add_argument("--docs", default="docs", help="where reproduction.md and figures/ go")
+    parser.add_argument("dir", metavar="DIR",
+                        help="a `ffire reproduce` or `ffire benchmark` folder (or its results folder)")
+    parser.add_argument("--suite", choices=SUITES, default="paper",
+                        help="'paper' (default): reproduction.md of a reproduce folder; "
+                             "'multi': multi_bulldozer.md of a benchmark folder")
+    parser.add_argument("--docs", default="docs", help="where the report and figures/ go")
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.suite == "multi":
+        from baselines.experiments.multi_report import write_multi_report as write
+    else:
+        from baselines.experiments.report import write_report as write
     try:
-        out = write_report(Path(args.dir), Path(args.docs))
+        out = write(Path(args.dir), Path(args.docs))
     except ValueError as e:
         print(f"ffire report: error: {e}", file=sys.stderr)
         return 2
-    print(f"wrote {out} and {Path(args.docs) / 'figures' / 'fig4.png'}")
+    print(f"wrote {out} and its figures in {Path(args.docs) / 'figures'}")
     return 0

@@ -149,8 +149,9 @@ def fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
     learner = LEARNERS[cell.learner]
     if learner.kind != "heuristic" and cell.n_bulldozers > 1:
         fields["observation_planes"] = tuple(fields.get("observation_planes", ())) + ("agent_id",)
-    fields = dict(fields, grid_size=cell.grid_size, n_bulldozers=cell.n_bulldozers,
-                  max_cycles=cell.grid_size ** 2, **(changes or {}))
+    fields.update(grid_size=cell.grid_size, n_bulldozers=cell.n_bulldozers,
+                  max_cycles=cell.grid_size ** 2)
+    fields.update(changes or {})
     return FireConfig.from_scenario(scenario, **fields)
 
 

@@ -1,0 +1,86 @@
+"""The benchmark report's figures (matplotlib, Agg): return against k, and learning curves
+against env steps, one PNG per scenario each."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from baselines.experiments.figures import _pyplot
+from baselines.experiments.multi import LEARNERS
+from baselines.experiments.statistics import seed_stats
+
+
+def _color(name: str) -> str:
+    """The same colour for a learner in every panel and figure."""
+    return f"C{list(LEARNERS).index(name) % 10}"
+
+
+def _save(fig, path: Path, plt) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def return_vs_k(results: list[dict], scenario: str, path: Path) -> None:
+    """One panel per N: each learner's mean return (95 % CI over seeds) against k."""
+    plt = _pyplot()
+    rs = [r for r in results if r["scenario"] == scenario]
+    sizes = sorted({r["grid_size"] for r in rs})
+    fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4), squeeze=False)
+    for ax, n in zip(axes[0], sizes):
+        for name, learner in LEARNERS.items():
+            cells = sorted((r for r in rs if r["grid_size"] == n and r["learner"] == name),
+                           key=lambda r: r["n_bulldozers"])
+            if not cells:
+                continue
+            st = [seed_stats(r["final_mean"]) for r in cells]
+            mu = np.array([s["mean"] for s in st])
+            half = np.nan_to_num(np.array([s["ci_high"] - s["mean"] for s in st]))
+            ks = [r["n_bulldozers"] for r in cells]
+            style = "--" if learner.kind == "heuristic" else "-"
+            ax.errorbar(ks, mu, yerr=half, ls=style, marker="o", capsize=3, label=learner.label,
+                        color=_color(name))
+        ax.set_title(f"{scenario}, {n}×{n}")
+        ax.set_xlabel("bulldozers k")
+        ax.set_xticks(sorted({r["n_bulldozers"] for r in rs}))
+        ax.set_ylabel("return")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    _save(fig, path, plt)
+
+
+def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
+    """One panel per (N, k) with learners: each learner's return per block of training
+    episodes (mean over seeds, at the seeds' mean env steps), the team heuristic's mean as
+    a dashed line."""
+    plt = _pyplot()
+    rs = [r for r in results if r["scenario"] == scenario]
+    panels = sorted({(r["grid_size"], r["n_bulldozers"]) for r in rs
+                     if r["learner_kind"] != "heuristic"})
+    if not panels:
+        return
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 3.6 * rows), squeeze=False)
+    for ax, (n, k) in zip(axes.flat, panels):
+        for r in rs:
+            if (r["grid_size"], r["n_bulldozers"]) != (n, k) or r["learner_kind"] == "heuristic":
+                continue
+            m = min(len(c) for c in r["curve_return"])
+            y = np.mean([c[:m] for c in r["curve_return"]], axis=0)
+            x = np.mean([c[:m] for c in r["curve_steps"]], axis=0)
+            ax.plot(x, y, lw=1.2, label=LEARNERS[r["learner"]].label, color=_color(r["learner"]))
+        team = [r for r in rs if (r["grid_size"], r["n_bulldozers"], r["learner"]) == (n, k, "team")]
+        if team:
+            ax.axhline(np.mean(team[0]["final_mean"]), color="k", ls="--", lw=1, label="team heuristic")
+        ax.set_title(f"{scenario}, {n}×{n}, k = {k}")
+        ax.set_xlabel("env steps per seed")
+        ax.set_ylabel("return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    _save(fig, path, plt)

@@ -1,0 +1,245 @@
+"""``ffire report DIR --suite multi``: ``docs/multi_bulldozer.md`` from a benchmark's
+compact results (``DIR/results/*.json``, or a folder of them such as
+``docs/results/multi``), so that the committed results rebuild the report.
+
+Per scenario and grid size, a table of learners x k: the return (each seed's mean over
+the last 20 % of its training episodes; a heuristic's over its episodes) with its 95 %
+Student-t interval over seeds (:func:`baselines.experiments.statistics.seed_stats`), then
+the outcomes of the final policies' greedy episodes. Then where no learner beats the team
+heuristic, the figures, the GIF of the best learned team beside the team heuristic's on
+the same fire, and the cost.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from baselines.experiments.benchmark import BENCHMARK_FILE, GIF, RESULT_KIND
+from baselines.experiments.multi import LEARNERS, SCENARIOS, Protocol, cells
+from baselines.experiments.multi_figures import learning_curves, return_vs_k
+from baselines.experiments.statistics import seed_stats
+
+REPORT = "multi_bulldozer.md"
+GIF_DIR = "gifs"  # in the results folder: the GIFs the report shows
+
+
+def load_cells(root: Path) -> tuple[list[dict], Path]:
+    """(the benchmark's cell results, the folder they are in)."""
+    folder = root / "results" if (root / "results").is_dir() else root
+    out = []
+    for p in sorted(folder.glob("*.json")):
+        try:
+            r = json.loads(p.read_text())
+        except ValueError as e:
+            raise ValueError(f"{p}: not a result file ({e})") from None
+        if isinstance(r, dict) and r.get("kind") == RESULT_KIND:
+            out.append(r)
+    if not out:
+        raise ValueError(f"no benchmark results in {folder} (run `ffire benchmark --out {root}` first)")
+    order = {ln: i for i, ln in enumerate(LEARNERS)}
+    out.sort(key=lambda r: (r["scenario"], r["grid_size"], order[r["learner"]], r["n_bulldozers"]))
+    return out, folder
+
+
+def _num(x, fmt="{:.1f}") -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
+
+
+def _mean(values) -> float:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else math.nan
+
+
+def _ci(values) -> str:
+    st = seed_stats(values)
+    ci = "" if math.isnan(st["ci_low"]) else f" [{st['ci_low']:.0f}, {st['ci_high']:.0f}]"
+    return f"{st['mean']:.0f}{ci}"
+
+
+def cell_row(r: dict) -> str:
+    return (f"| {LEARNERS[r['learner']].label} | {r['n_bulldozers']} | {_ci(r['final_mean'])} "
+            f"| {_num(_mean(r['eval_return']), '{:.0f}')} "
+            f"| {_num(_mean(r['containment_rate']), '{:.0%}')} "
+            f"| {_num(_mean(r['steps_to_containment']))} "
+            f"| {_num(_mean(r['death_rate']), '{:.0%}')} "
+            f"| {_num(_mean(r['forest_saved']), '{:.0%}')} | {r['wall_s'] / 60:.1f} |")
+
+
+def tables(results: list[dict]) -> list[str]:
+    head = ["| learner | k | return [95 % CI] | greedy return | contained | steps to containment "
+            "| deaths | forest saved | minutes |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = []
+    for scenario in SCENARIOS:
+        for n in sorted({r["grid_size"] for r in results if r["scenario"] == scenario}):
+            rows = [r for r in results if r["scenario"] == scenario and r["grid_size"] == n]
+            lines += [f"### {scenario}, {n}×{n}", "", *head, *map(cell_row, rows), ""]
+    return lines
+
+
+def headline(results: list[dict], scenario: str, n: int) -> list[str]:
+    """Learners x k on one scenario and grid size: the return with its 95 % interval."""
+    rows = [r for r in results if r["scenario"] == scenario and r["grid_size"] == n]
+    ks = sorted({r["n_bulldozers"] for r in rows})
+    if not rows:
+        return []
+    lines = [f"| {scenario}, {n}×{n} | " + " | ".join(f"k = {k}" for k in ks) + " |",
+             "|---|" + "---|" * len(ks)]
+    for name, learner in LEARNERS.items():
+        by_k = {r["n_bulldozers"]: r for r in rows if r["learner"] == name}
+        if by_k:
+            lines.append(f"| {learner.label} | " + " | ".join(
+                _ci(by_k[k]["final_mean"]) if k in by_k else "–" for k in ks) + " |")
+    return lines + [""]
+
+
+def _headline_n(results: list[dict], scenario: str) -> int | None:
+    """The smallest N of ``scenario`` with a learned cell (every learner runs there)."""
+    sizes = [r["grid_size"] for r in results
+             if r["scenario"] == scenario and r["learner_kind"] != "heuristic"]
+    return min(sizes) if sizes else None
+
+
+def beats_team(results: list[dict]) -> list[str]:
+    """Per (scenario, N, k) with a learner: the best learner against the team heuristic."""
+    lines = []
+    by = {(r["scenario"], r["grid_size"], r["n_bulldozers"], r["learner"]): r for r in results}
+    for (s, n, k, name), team in sorted(by.items()):
+        if name != "team":
+            continue
+        learned = [r for (s2, n2, k2, _), r in by.items() if (s2, n2, k2) == (s, n, k)
+                   and r["learner_kind"] != "heuristic"]
+        if not learned:
+            continue
+        best = max(learned, key=lambda r: np.mean(r["final_mean"]))
+        st, tm = seed_stats(best["final_mean"]), np.mean(team["final_mean"])
+        verdict = ("**beats it**" if st["ci_low"] > tm else
+                   "does not beat it" if st["ci_high"] < tm else "cannot be told apart from it")
+        lines.append(f"- {s}, {n}×{n}, k = {k}: the best learner, {LEARNERS[best['learner']].label} "
+                     f"({_ci(best['final_mean'])}), {verdict} (team heuristic {tm:.0f}).")
+    return lines or ["No cell with a learner has run yet."]
+
+
+def _best_learned(results: list[dict], scenario: str) -> dict | None:
+    """The learned cell of ``scenario`` closest to (or furthest above) the team heuristic
+    of its (N, k), by greedy return."""
+    team = {(r["grid_size"], r["n_bulldozers"]): _mean(r["eval_return"]) for r in results
+            if r["scenario"] == scenario and r["learner"] == "team"}
+    learned = [r for r in results if r["scenario"] == scenario and r["learner_kind"] != "heuristic"
+               and (r["grid_size"], r["n_bulldozers"]) in team]
+    if not learned:
+        return None
+    return max(learned, key=lambda r: _mean(r["eval_return"]) - team[(r["grid_size"], r["n_bulldozers"])])
+
+
+def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: Path) -> list[str]:
+    """Per scenario, the best learned team's GIF beside the team heuristic's, on the same
+    fire. A GIF comes from the run folder (``settings/<cell>/best.gif``) or, when the
+    report is rebuilt from a results folder, from its ``gifs/``."""
+    lines = []
+    for scenario in SCENARIOS:
+        best = _best_learned(results, scenario)
+        if best is None:
+            continue
+        team = f"{scenario}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
+        shown = []
+        for name in (best["name"], team):
+            src = next((p for p in (root / "settings" / name / GIF, folder / GIF_DIR / f"{name}.gif")
+                        if p.exists()), None)
+            if src is None:
+                continue
+            (copy_to / GIF_DIR).mkdir(parents=True, exist_ok=True)
+            if src.resolve() != (copy_to / GIF_DIR / f"{name}.gif").resolve():
+                shutil.copyfile(src, copy_to / GIF_DIR / f"{name}.gif")
+            figures.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, figures / f"{name}.gif")
+            shown.append(f"![{name}](figures/multi/{name}.gif)")
+        label = LEARNERS[best["learner"]].label
+        lines += [f"**{scenario}**: {label}, {best['grid_size']}×{best['grid_size']}, "
+                  f"k = {best['n_bulldozers']} (left), and the team heuristic (right), on the "
+                  f"first greedy fire of seed 0; each shows its cell's best seed.", "",
+                  " ".join(shown), ""]
+    return lines
+
+
+def cost(results: list[dict], spec: dict | None, expected: int) -> list[str]:
+    by_kind: dict[str, float] = {}
+    for r in results:
+        by_kind[r["learner_kind"]] = by_kind.get(r["learner_kind"], 0.0) + r["wall_s"]
+    total = sum(by_kind.values())
+    parts = ", ".join(f"{k} {v / 3600:.2f}" for k, v in sorted(by_kind.items()))
+    lines = [f"{len(results)} of the benchmark's {expected} cells have run, at "
+             f"{total / 3600:.2f} process-hours ({parts}). Each cell is one process of one "
+             f"torch thread; its minutes are in the tables."]
+    if spec and spec.get("wall_s_sessions"):
+        w = spec["wall_s_sessions"]
+        lines.append(f"Wall time of the `ffire benchmark` invocations: {sum(w) / 3600:.2f} h "
+                     f"over {len(w)} invocation(s).")
+    return lines
+
+
+def _copy_results(results: list[dict], folder: Path, root: Path, copy_to: Path) -> None:
+    if copy_to.resolve() == folder.resolve():
+        return
+    copy_to.mkdir(parents=True, exist_ok=True)
+    for r in results:
+        shutil.copy2(folder / f"{r['name']}.json", copy_to / f"{r['name']}.json")
+    if (root / BENCHMARK_FILE).exists():
+        shutil.copy2(root / BENCHMARK_FILE, copy_to / BENCHMARK_FILE)
+
+
+def write_multi_report(root: Path, docs: Path) -> Path:
+    """Write ``docs/multi_bulldozer.md`` and its figures from the results in ``root``; the
+    compact results (and the GIFs shown) are copied to ``docs/results/multi``."""
+    root, docs = Path(root), Path(docs)
+    results, folder = load_cells(root)
+    copy_to, figures = docs / "results" / "multi", docs / "figures" / "multi"
+    spec_path = next((p for p in (root / BENCHMARK_FILE, folder / BENCHMARK_FILE) if p.exists()), None)
+    spec = json.loads(spec_path.read_text()) if spec_path else None
+    _copy_results(results, folder, root, copy_to)
+    protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
+    lines = _header(protocol) + ["## Headline", "",
+                                 *[x for sc in SCENARIOS for x in headline(results, sc, _headline_n(results, sc))],
+                                 "## Results", "", *tables(results),
+                                 "## Does a learner beat the team heuristic?", "",
+                                 *beats_team(results), "", "## Figures", ""]
+    for scenario in SCENARIOS:
+        if not any(r["scenario"] == scenario for r in results):
+            continue
+        return_vs_k(results, scenario, figures / f"return_vs_k_{scenario}.png")
+        learning_curves(results, scenario, figures / f"curves_{scenario}.png")
+        lines += [f"![return against k, {scenario}](figures/multi/return_vs_k_{scenario}.png)", ""]
+        if (figures / f"curves_{scenario}.png").exists():
+            lines += [f"![learning curves, {scenario}](figures/multi/curves_{scenario}.png)", ""]
+    lines += ["## The best learned team beside the team heuristic", "",
+              *gifs(results, root, folder, copy_to, figures),
+              "## Cost", "", *cost(results, spec, len(cells()))]
+    out = docs / REPORT
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def _header(p: Protocol) -> list[str]:
+    return [
+        "# The multi-bulldozer benchmark",
+        "",
+        "Generated by `ffire report DIR --suite multi` from the compact results of "
+        "`ffire benchmark --out DIR` (committed in `docs/results/multi`, from which "
+        "`ffire report docs/results/multi --suite multi` rebuilds this page). The cells, "
+        "the rules and the protocol are described in [baselines.md](baselines.md#the-multi-bulldozer-benchmark).",
+        "",
+        f"Protocol: {p.seeds} seeds per cell. Value learners train {p.episodes} episodes per "
+        f"seed after {p.demos} team-heuristic demonstration episodes; BenchMARL learners "
+        f"collect {p.frames:,} env steps per seed. **Return**: each seed's mean over the last "
+        f"{p.last_fraction:.0%} of its training episodes (a heuristic's: over its "
+        f"{p.eval_episodes} episodes), then the mean over seeds with its 95 % Student-t "
+        f"interval. **Greedy return, contained, steps to containment, deaths, forest saved**: "
+        f"the final policy of each seed plays {p.eval_episodes} greedy episodes on the same "
+        f"fires for every learner of a cell; means over seeds. Forest saved is the undamaged "
+        f"fraction of the forest at the end.",
+        "",
+    ]

@@ -1,0 +1,170 @@
+"""``ffire benchmark`` and ``ffire report --suite multi``: the cells, what a cell measures,
+resuming, refusals, and the committed report rebuilt from ``docs/results/multi``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.agents.rollout import EpisodeLog, run_episodes
+from baselines.agents.team import TeamPolicy
+from baselines.cli import main as cli
+from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
+from baselines.experiments.cell_results import greedy_summary, training_summary
+from baselines.experiments.multi import LEARNERS, Cell, Protocol, cells, fire_config
+from baselines.experiments.multi_report import REPORT, write_multi_report
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+TINY = Protocol(seeds=2, episodes=12, demos=4, frames=400, eval_episodes=6)
+
+
+def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
+    all_cells = cells()
+    for c in all_cells:
+        ln = LEARNERS[c.learner]
+        assert c.grid_size in ln.grid_sizes and c.n_bulldozers in ln.bulldozers
+        assert Cell.from_name(c.name) == c
+    assert not any(c.learner == "vdn-ds" and c.n_bulldozers == 1 for c in all_cells)
+    assert {c.grid_size for c in all_cells if c.learner == "mappo"} == {14}
+    assert len({c.name for c in all_cells}) == len(all_cells) == 84
+    kinds = [LEARNERS[c.learner].kind for c in all_cells]
+    assert kinds.index("value") > len(kinds) - 1 - kinds[::-1].index("heuristic")  # heuristics first
+
+
+def test_a_cells_rules():
+    team = fire_config(Cell("wildland-wind", 14, 2, "team"))
+    ds = fire_config(Cell("wildland-wind", 14, 2, "ds"))
+    assert team.max_cycles == 196 and team.wind_speed == 3.0 and team.terrain == "wildland"
+    assert team.observation_planes == ("non_burnable",)
+    assert ds.observation_planes == ("non_burnable", "agent_id")  # shared nets tell them apart
+    assert fire_config(Cell("paper", 14, 1, "ds")).observation_planes == ()
+    assert fire_config(Cell("paper", 14, 2, "ds"), {"max_cycles": 50}).max_cycles == 50
+
+
+def test_unknown_learner_or_scenario_is_named():
+    with pytest.raises(ValueError, match="unknown learner 'ppo'"):
+        cells(learners=("ppo",))
+    with pytest.raises(ValueError, match="unknown scenario 'moon'"):
+        cells(scenarios=("moon",))
+
+
+def test_training_summary_by_hand():
+    s = training_summary([1, 2, 3, 4, 10], [2, 3, 4, 5, 6], 0.4)
+    assert s["final_mean"] == 7.0 and s["last"] == 2 and s["env_steps"] == 20
+    assert s["curve_steps"] == [2, 5, 9, 14, 20] and s["curve_return"] == [1, 2, 3, 4, 10]
+
+
+def test_greedy_summary_reads_the_outcomes():
+    log = EpisodeLog(returns=np.array([10.0, 20.0]), lengths=np.array([5, 7]),
+                     died=np.array([False, True]), contained=np.array([True, False]),
+                     contained_step=np.array([4, -1]), undamaged=np.array([0.5, 0.25]))
+    g = greedy_summary(log)
+    assert (g["eval_return"], g["containment_rate"], g["death_rate"]) == (15.0, 0.5, 0.5)
+    assert g["steps_to_containment"] == 4.0 and g["forest_saved"] == 0.375
+
+
+@pytest.fixture(scope="module")
+def tiny_benchmark(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bench")
+    todo = cells(scenarios=("wildland-wind",), grid_sizes=(14,), bulldozers=(2,),
+                 learners=("team", "clockwise", "ds", "vdn-ds"))
+    return root, todo, benchmark(root, todo, TINY, jobs=2, progress=False)
+
+
+def test_a_benchmark_writes_every_cell_and_its_gif(tiny_benchmark):
+    root, todo, results = tiny_benchmark
+    assert [r["name"] for r in results] == [c.name for c in todo]
+    for r in results:
+        assert len(r["final_mean"]) == len(r["eval_return"]) == TINY.seeds
+        assert (root / SETTINGS / r["name"] / "best.gif").stat().st_size > 0
+    ds = next(r for r in results if r["learner"] == "ds")
+    assert ds["episodes"] == [TINY.episodes] * TINY.seeds
+
+
+def test_a_heuristic_cell_is_its_policy_on_the_eval_seeds(tiny_benchmark):
+    _, _, results = tiny_benchmark
+    team = next(r for r in results if r["learner"] == "team")
+    fire = fire_config(Cell("wildland-wind", 14, 2, "team"))
+    log = run_episodes(TeamPolicy(fire), fire, TINY.eval_episodes, seed=eval_seed(1))
+    assert team["eval_return"][1] == pytest.approx(log.summary()["mean_return"])
+    assert team["final_mean"] == team["eval_return"]
+
+
+def test_rerun_skips_finished_cells_and_refuses_another_protocol(tiny_benchmark):
+    root, todo, results = tiny_benchmark
+    again = benchmark(root, todo, TINY, jobs=1, progress=False)
+    assert again == results
+    with pytest.raises(ValueError, match="protocol.episodes: 12 != 13"):
+        benchmark(root, todo, Protocol(**{**TINY.to_dict(), "episodes": 13}), progress=False)
+
+
+def test_a_result_of_other_rules_copied_in_is_refused(tiny_benchmark, tmp_path):
+    root, todo, _ = tiny_benchmark
+    shutil.copytree(root / RESULTS, tmp_path / RESULTS)
+    with pytest.raises(ValueError, match="max_cycles"):
+        benchmark(tmp_path, todo, TINY, options={"fire": {"max_cycles": 50}, "learner": {}},
+                  progress=False)
+
+
+def test_a_cell_without_its_result_is_rebuilt_from_its_run_to_the_same_result(tiny_benchmark,
+                                                                                tmp_path):
+    root, todo, results = tiny_benchmark
+    ds = next(c for c in todo if c.learner == "ds")
+    shutil.copytree(root / SETTINGS / ds.name, tmp_path / SETTINGS / ds.name)
+    (tmp_path / SETTINGS / ds.name / "episodes.csv").unlink()  # rebuilt from the workers' parts
+    again = benchmark(tmp_path, [ds], TINY, progress=False)[0]
+    want = next(r for r in results if r["name"] == ds.name)
+    for key in ("final_mean", "curve_return", "eval_return", "forest_saved"):
+        assert again[key] == want[key]
+
+
+def test_report_has_a_table_per_scenario_and_size_the_figures_and_gifs(tiny_benchmark, tmp_path):
+    root, _, results = tiny_benchmark
+    out = write_multi_report(root, tmp_path)
+    text = out.read_text()
+    assert "### wildland-wind, 14×14" in text
+    for r in results:
+        assert LEARNERS[r["learner"]].label in text
+    for f in ("return_vs_k_wildland-wind.png", "curves_wildland-wind.png"):
+        assert (tmp_path / "figures" / "multi" / f).stat().st_size > 0
+    assert len(list((tmp_path / "results" / "multi" / "gifs").glob("*.gif"))) == 2
+    # the copied results rebuild the same page
+    text_again = write_multi_report(tmp_path / "results" / "multi", tmp_path / "again").read_text()
+    assert text_again == text
+
+
+def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
+    folder = DOCS / "results" / "multi"
+    out = write_multi_report(folder, tmp_path)
+    assert out.read_text() == (DOCS / REPORT).read_text()
+    shown = [line for line in out.read_text().splitlines() if "](figures/multi/" in line]
+    assert shown
+    for line in shown:
+        for part in line.split("](")[1:]:
+            assert (tmp_path / part.split(")")[0]).exists()
+
+
+def test_cli_benchmark_names_bad_input(tmp_path, capsys):
+    assert cli(["benchmark", "--out", str(tmp_path / "b"), "--set", "foo=1"]) == 2
+    assert "foo" in capsys.readouterr().err
+    assert cli(["benchmark", "--out", str(tmp_path / "b"), "--learners", "mappo",
+                "--grid-sizes", "20"]) == 2
+    assert "no cell" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+
+
+def test_cli_report_multi_on_an_empty_folder_is_a_clear_error(tmp_path, capsys):
+    assert cli(["report", str(tmp_path), "--suite", "multi"]) == 2
+    assert "no benchmark results" in capsys.readouterr().err
+
+
+def test_protocol_refuses_nonsense():
+    with pytest.raises(ValueError, match="seeds"):
+        Protocol(seeds=0)
+    with pytest.raises(ValueError, match="unknown protocol field"):
+        Protocol.from_dict({"seeds": 2, "speed": 3})
+    assert json.loads(json.dumps(TINY.to_dict())) == TINY.to_dict()

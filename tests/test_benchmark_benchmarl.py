@@ -1,0 +1,54 @@
+"""The benchmark's BenchMARL cells: training episodes counted as for every learner, and
+the trained policy played by our own episode runner."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("benchmarl")
+
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+
+from baselines.agents.rollout import run_episodes  # noqa: E402
+from baselines.experiments.benchmarl_cell import EpisodeRecorder, train_seed  # noqa: E402
+from baselines.experiments.multi import Cell, fire_config  # noqa: E402
+from ffire_marl.integrations.benchmarl import GROUP  # noqa: E402
+
+pytestmark = [pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested"),
+              pytest.mark.filterwarnings("ignore:SyncDataCollector has been deprecated")]
+
+
+def batch(rewards, alive, died, contained, done):
+    """A collector batch of one env: (T, k) rewards, alive and died after each step."""
+    E, T, k = 1, len(rewards), len(rewards[0])
+    f = lambda x, dt: torch.tensor(np.asarray(x), dtype=dt).reshape(E, T, k, 1)  # noqa: E731
+    info = TensorDict({"alive": f(alive, torch.bool)[..., 0], "died": f(died, torch.bool)[..., 0],
+                       "contained": f(np.repeat(np.asarray(contained)[:, None], k, 1), torch.bool)[..., 0]},
+                      batch_size=[E, T, k])
+    group = TensorDict({"reward": f(rewards, torch.float32), "info": info}, batch_size=[E, T, k])
+    nxt = TensorDict({GROUP: group, "done": torch.tensor(done).reshape(E, T, 1)}, batch_size=[E, T])
+    return TensorDict({"next": nxt}, batch_size=[E, T])
+
+
+def test_recorder_counts_the_team_return_over_bulldozers_alive_at_each_step():
+    rec = EpisodeRecorder()
+    # k = 2: bulldozer 1 dies on step 2 (its -1000 counts, shared by the two alive at the
+    # start); from step 3 only bulldozer 0 counts; the episode ends contained on step 4
+    rec.on_batch_collected(batch(rewards=[[-1, -1], [-1, -1001]], alive=[[1, 1], [1, 0]],
+                                 died=[[0, 0], [0, 1]], contained=[0, 0], done=[False, False]))
+    rec.on_batch_collected(batch(rewards=[[-1, 0], [1500, 0], [-1, -1]], alive=[[1, 0], [1, 0], [1, 1]],
+                                 died=[[0, 0], [0, 0], [0, 0]], contained=[0, 1, 0],
+                                 done=[False, True, False]))
+    assert rec.rows == [(-1 - 501 - 1 + 1500, 4, True, True)]
+    assert rec.running.ret[0] == -1 and rec.running.length[0] == 1  # the next episode's start
+
+
+@pytest.mark.parametrize("algorithm", ["mappo", "qmix"])
+def test_a_trained_policy_plays_masked_through_our_runner(algorithm, tmp_path):
+    fire = fire_config(Cell("wildland-wind", 10, 2, algorithm))
+    rows, policy = train_seed(fire, algorithm, 3, 2000, tmp_path)
+    assert rows and all(length >= 1 for _, length, _, _ in rows)
+    log = run_episodes(policy, fire, 8, num_envs=4, seed=1)
+    assert len(log) == 8 and not log.died.any()  # masked policies never step into fire
