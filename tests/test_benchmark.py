@@ -38,7 +38,7 @@ def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
 def test_a_cells_rules():
     team = fire_config(Cell("wildland-wind", 14, 2, "team"))
     ds = fire_config(Cell("wildland-wind", 14, 2, "ds"))
-    assert team.max_cycles == 196 and team.wind_speed == 3.0 and team.terrain == "wildland"
+    assert team.max_cycles == 392 and team.wind_speed == 3.0 and team.terrain == "wildland"
     assert team.observation_planes == ("non_burnable",)
     assert ds.observation_planes == ("non_burnable", "agent_id")  # shared nets tell them apart
     assert fire_config(Cell("paper", 14, 1, "ds")).observation_planes == ()

@@ -6,8 +6,9 @@ k in {1, 2, 4} x N in {14, 20} x the learners, less the cuts the budget made
 (:data:`LEARNERS`: each learner's N and k). Each cell runs ``seeds`` seeds.
 
 The rules of a cell (:func:`fire_config`): the scenario's fields on N x N with k
-bulldozers, ``max_cycles = N^2`` (a step limit no heuristic episode reaches, so that a
-wandering learner's episode still ends; BenchMARL needs one), and for the learners the
+bulldozers, ``max_cycles = 2 N^2`` (a step limit that no heuristic episode reached: the
+clockwise agent's longest burn-outs are 1.5 N^2 on 14 x 14; a wandering learner's
+episode still ends, and BenchMARL needs a limit), and for the learners the
 binary planes only (the replay bit-packs observations) plus, at k > 1, the agent-id
 planes, so that a shared network can tell the bulldozers apart.
 
@@ -150,7 +151,7 @@ def fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
     if learner.kind != "heuristic" and cell.n_bulldozers > 1:
         fields["observation_planes"] = tuple(fields.get("observation_planes", ())) + ("agent_id",)
     fields.update(grid_size=cell.grid_size, n_bulldozers=cell.n_bulldozers,
-                  max_cycles=cell.grid_size ** 2)
+                  max_cycles=2 * cell.grid_size ** 2)
     fields.update(changes or {})
     return FireConfig.from_scenario(scenario, **fields)
 
