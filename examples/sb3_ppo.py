@@ -29,6 +29,7 @@ import warnings
 import numpy as np
 import supersuit as ss
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -62,6 +63,7 @@ def train(timesteps: int, seed: int, n_envs: int) -> PPO:
     warnings.filterwarnings("ignore", "The `render_mode` attribute is not defined")
     model = PPO("MlpPolicy", VecMonitor(vec_env), n_steps=128, batch_size=256, n_epochs=4,
                 seed=None, device="cpu", verbose=0)  # seed=None: PPO's own seeding fails
+    model.set_logger(Logger(None, []))  # SB3's default logger makes a folder in the temp dir
     model.learn(total_timesteps=timesteps)
     return model
 

@@ -17,6 +17,7 @@ pytest.importorskip("stable_baselines3")
 ss = pytest.importorskip("supersuit")
 import torch  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.logger import Logger  # noqa: E402
 from stable_baselines3.common.utils import set_random_seed  # noqa: E402
 from stable_baselines3.common.vec_env import VecMonitor  # noqa: E402
 
@@ -102,6 +103,7 @@ def ppo_run(seed: int, n_envs: int = 2, n_steps: int = 64):
         env = VecMonitor(vec)
     model = PPO("MlpPolicy", env, n_steps=n_steps, batch_size=64, n_epochs=2, seed=None,
                 device="cpu", verbose=0)
+    model.set_logger(Logger(None, []))  # SB3's default logger makes a folder in the temp dir
     model.learn(total_timesteps=2 * n_steps * vec.num_envs)
     env.close()
     return first_obs, model
