@@ -30,7 +30,7 @@ def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
         assert Cell.from_name(c.name) == c
     assert not any(c.learner == "vdn-ds" and c.n_bulldozers == 1 for c in all_cells)
     assert {c.grid_size for c in all_cells if c.learner == "mappo"} == {14}
-    assert len({c.name for c in all_cells}) == len(all_cells) == 84
+    assert len({c.name for c in all_cells}) == len(all_cells) == 82
     kinds = [LEARNERS[c.learner].kind for c in all_cells]
     assert kinds.index("value") > len(kinds) - 1 - kinds[::-1].index("heuristic")  # heuristics first
 

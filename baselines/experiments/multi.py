@@ -53,10 +53,10 @@ class Learner:
         return dict(self.options).get(key, default)
 
 
-# The budget's cuts (docs/multi_bulldozer.md, "Budget"): the CNN trains about 10x slower
-# than the MLP on CPU, so it runs at k = 2 only and not on 32 x 32; BenchMARL's learners
-# collect about 200 frames/s, so they run on 14 x 14 only. The heuristics also run on
-# 32 x 32, the reference for larger grids.
+# The budget's cuts (docs/baselines.md, "The multi-bulldozer benchmark"): the CNN trains
+# about 10x slower than the MLP on CPU, so it runs at k = 2 on 14 x 14 only; BenchMARL's
+# learners collect about 200 frames/s, so they run on 14 x 14 only. The heuristics also
+# run on 32 x 32, the reference for larger grids.
 LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
     Learner("team", "team heuristic", "heuristic", (("policy", "team"),), grid_sizes=(14, 20, 32)),
     Learner("clockwise", "k clockwise agents", "heuristic", (("policy", "clockwise"),),
@@ -66,7 +66,7 @@ LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
     Learner("vdn-ds", "VDN Dueling-SARSA", "value", (("algo", "dueling-sarsa"), ("mixer", "vdn")),
             bulldozers=(2, 4)),
     Learner("cnn-ds", "CNN Dueling-SARSA", "value", (("algo", "dueling-sarsa"), ("net", "cnn")),
-            bulldozers=(2,)),
+            grid_sizes=(14,), bulldozers=(2,)),
     Learner("mappo", "MAPPO (BenchMARL)", "benchmarl", (("algorithm", "mappo"),), grid_sizes=(14,)),
     Learner("qmix", "QMIX (BenchMARL)", "benchmarl", (("algorithm", "qmix"),), grid_sizes=(14,)),
 )}
