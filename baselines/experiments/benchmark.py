@@ -34,9 +34,10 @@ from baselines.experiments.grid import (RESULTS, SETTINGS, LocalBackend, RayBack
                                         drive, train_or_resume)
 from baselines.experiments.multi import (LEARNERS, Cell, Protocol, cell_identity, fire_config,
                                          learner_config)
+from baselines.experiments.summaries import read_episodes
 from baselines.learning.trainer import Stream, stream_seed
 from baselines.runs.checkpoint import write_json_atomic
-from baselines.runs.folder import EPISODES, config_diff, run_config
+from baselines.runs.folder import config_diff, run_config
 
 BENCHMARK_FILE = "benchmark.json"
 BENCHMARK_FORMAT = "ffire-benchmark"
@@ -108,8 +109,7 @@ def _value_cell(cell, protocol, options, cell_dir, workers):
                      protocol.episodes, demos, checkpoint_every=max(50, protocol.episodes // 10),
                      threads=1, workers=workers, command=None)
     stats = train_or_resume(cell_dir, cfg)
-    # columns: seed,episode,return,length,died,contained (baselines.runs.folder)
-    d = np.loadtxt(cell_dir / EPISODES, delimiter=",", skiprows=1, ndmin=2)
+    d = read_episodes(cell_dir)
     runs = TrainedRuns(cell_dir)
     training, greedy = [], []
     for r, s in enumerate(runs.seeds):

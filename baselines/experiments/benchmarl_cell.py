@@ -28,6 +28,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from baselines.agents.rollout import RunningEpisodes, team_reward
 from ffire_marl.config import FireConfig
+from ffire_marl.info import make_dead_inert
 from ffire_marl.integrations.benchmarl import GROUP, ForestFireTask
 
 ALGORITHMS = {"mappo": MappoConfig, "qmix": QmixConfig}
@@ -95,9 +96,10 @@ class GreedyBenchmarlPolicy:
 
     def __call__(self, obs: np.ndarray, core) -> np.ndarray:
         B, k = obs.shape[:2]
-        mask = core.action_masks().astype(bool)
-        mask[~core.alive] = True  # a dead bulldozer's moves are all ignored alike
-        mask[~mask.any(axis=-1)] = True
+        masks = {"action_mask": core.action_masks(), "alive": core.alive}
+        make_dead_inert(masks)  # as the task's env shows a dead bulldozer
+        mask = masks["action_mask"].astype(bool)
+        mask[~mask.any(axis=-1)] = True  # a boxed-in bulldozer: any move, as masked sampling needs one
         td = TensorDict({GROUP: TensorDict({
             "observation": torch.as_tensor(obs, dtype=torch.float32).reshape(B, k, -1),
             "action_mask": torch.as_tensor(mask)}, batch_size=[B, k])}, batch_size=[B])

@@ -315,9 +315,9 @@ def _run(runner, root: Path, settings: list[Setting], todo: list[Setting],
 
 
 def drive(runner, clock: _WallClock, progress: bool, *, unit: str, total: int, items: int,
-          finished_before: int, units_done) -> dict:
+          finished_before: int, units_done) -> None:
     """Wait for every job of ``runner``, with a progress bar of ``total`` units
-    (``units_done(finished results, running items)``); returns the results by item.
+    (``units_done(finished results, running items)``).
     Ctrl-C, SIGTERM or a job's error stops the running jobs (each checkpoints)."""
     from tqdm import tqdm
 
@@ -340,7 +340,6 @@ def drive(runner, clock: _WallClock, progress: bool, *, unit: str, total: int, i
         raise
     finally:
         bar.close()
-    return results
 
 
 def _episodes_done(root: Path, setting: Setting) -> int:

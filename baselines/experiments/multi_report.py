@@ -22,6 +22,7 @@ import numpy as np
 from baselines.experiments.benchmark import BENCHMARK_FILE, GIF, RESULT_KIND
 from baselines.experiments.multi import LEARNERS, SCENARIOS, Protocol, cells
 from baselines.experiments.multi_figures import learning_curves, return_vs_k
+from baselines.experiments.report import copy_results
 from baselines.experiments.statistics import seed_stats
 
 REPORT = "multi_bulldozer.md"
@@ -186,16 +187,6 @@ def cost(results: list[dict], spec: dict | None, expected: int) -> list[str]:
     return lines
 
 
-def _copy_results(results: list[dict], folder: Path, root: Path, copy_to: Path) -> None:
-    if copy_to.resolve() == folder.resolve():
-        return
-    copy_to.mkdir(parents=True, exist_ok=True)
-    for r in results:
-        shutil.copy2(folder / f"{r['name']}.json", copy_to / f"{r['name']}.json")
-    if (root / BENCHMARK_FILE).exists():
-        shutil.copy2(root / BENCHMARK_FILE, copy_to / BENCHMARK_FILE)
-
-
 def write_multi_report(root: Path, docs: Path) -> Path:
     """Write ``docs/multi_bulldozer.md`` and its figures from the results in ``root``; the
     compact results (and the GIFs shown) are copied to ``docs/results/multi``."""
@@ -204,7 +195,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     copy_to, figures = docs / "results" / "multi", docs / "figures" / "multi"
     spec_path = next((p for p in (root / BENCHMARK_FILE, folder / BENCHMARK_FILE) if p.exists()), None)
     spec = json.loads(spec_path.read_text()) if spec_path else None
-    _copy_results(results, folder, root, copy_to)
+    copy_results([r["name"] for r in results], folder, root / BENCHMARK_FILE, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
     lines = _header(protocol) + ["## Headline", "",
                                  *[x for sc in SCENARIOS for x in headline(results, sc, _headline_n(results, sc))],

@@ -237,17 +237,17 @@ def cost_lines(results: dict, grid_file: Path) -> list[str]:
     return lines
 
 
-def _copy_results(results: dict, root: Path, copy_dir: Path) -> None:
-    """The compact results (and grid.json, so that the wall times outlive the run
-    folder) into ``copy_dir``, unless they are already there."""
-    src_dir = root / "results" if (root / "results").is_dir() else root
+def copy_results(names, src_dir: Path, spec: Path, copy_dir: Path) -> None:
+    """Copy the compact results ``<name>.json`` of ``src_dir`` and the run's ``spec``
+    file (when it exists; it keeps the wall times once the run folder is gone) into
+    ``copy_dir``, unless they are already there."""
     if copy_dir.resolve() == src_dir.resolve():
         return
-    copy_dir.mkdir(exist_ok=True)
-    for name in results:
+    copy_dir.mkdir(parents=True, exist_ok=True)
+    for name in names:
         shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
-    if (root / "grid.json").exists():
-        shutil.copy2(root / "grid.json", copy_dir / "grid.json")
+    if spec.exists():
+        shutil.copy2(spec, copy_dir / spec.name)
 
 
 def write_report(root: Path, docs: Path) -> Path:
@@ -256,7 +256,8 @@ def write_report(root: Path, docs: Path) -> Path:
     root, docs = Path(root), Path(docs)
     results = load_results(root)
     docs.mkdir(parents=True, exist_ok=True)
-    _copy_results(results, root, docs / "results")
+    src_dir = root / "results" if (root / "results").is_dir() else root
+    copy_results(results, src_dir, root / "grid.json", docs / "results")
     fig4(results, docs / "figures" / "fig4.png")
     lines = _header(results, root) + ["## Options", "", *options_used(results), "",
                                       "## Headline claims", "", *headline_claims(results), ""]

@@ -45,10 +45,15 @@ def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarr
     return out
 
 
+def read_episodes(run_dir: Path) -> np.ndarray:
+    """A training run's ``episodes.csv`` as a float array, one row per episode, columns
+    seed, episode, return, length, died, contained (:mod:`baselines.runs.folder`)."""
+    return np.loadtxt(Path(run_dir) / "episodes.csv", delimiter=",", skiprows=1, ndmin=2)
+
+
 def summarize_run_dir(run_dir: Path, cfg: dict, last: int) -> dict:
     """:func:`summarize_episodes` of a training run's ``episodes.csv``, and its steps."""
-    # columns: seed,episode,return,length,died,contained (see baselines.runs.folder)
-    d = np.loadtxt(run_dir / "episodes.csv", delimiter=",", skiprows=1, ndmin=2)
+    d = read_episodes(run_dir)
     out = summarize_episodes(d[:, 0].astype(int), d[:, 1].astype(int), d[:, 2],
                              d[:, 4].astype(bool), d[:, 5].astype(bool), cfg["episodes"], last)
     return dict(out, env_steps=int(d[:, 3].sum()))
