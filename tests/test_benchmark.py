@@ -16,7 +16,7 @@ from baselines.cli import main as cli
 from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
 from baselines.experiments.cell_results import greedy_summary, training_summary
 from baselines.experiments.multi import LEARNERS, Cell, Protocol, cells, fire_config
-from baselines.experiments.multi_report import REPORT, write_multi_report
+from baselines.experiments.multi_report import REPORT, load_cells, write_multi_report
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 TINY = Protocol(seeds=2, episodes=12, demos=4, frames=400, eval_episodes=6)
@@ -148,17 +148,16 @@ def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
             assert (tmp_path / part.split(")")[0]).exists()
 
 
-
 def test_the_readme_shows_the_reports_headline_and_cell_count():
     """The README's tables are pasted from the page: they must not drift from it."""
     page = (DOCS / REPORT).read_text()
     headline = page.split("## Headline\n", 1)[1].split("\n## ", 1)[0].strip()
     readme = (DOCS.parent / "README.md").read_text()
     assert headline.count("| team heuristic |") == 2 and headline in readme
-    ran = len([p for p in (DOCS / "results" / "multi").glob("*_N*_k*_*.json")])
-    total = len(cells())
+    ran, total = len(load_cells(DOCS / "results" / "multi")[0]), len(cells())
     assert (f"All {total} cells have run" if ran == total
             else f"So far {ran} of the {total} cells have run") in readme
+
 
 def test_cli_benchmark_names_bad_input(tmp_path, capsys):
     assert cli(["benchmark", "--out", str(tmp_path / "b"), "--set", "foo=1"]) == 2

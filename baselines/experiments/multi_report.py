@@ -107,7 +107,7 @@ def _headline_n(results: list[dict], scenario: str) -> int | None:
 
 def beats_team(results: list[dict]) -> list[str]:
     """Per (scenario, N, k) with a learner: the best learner against the team heuristic."""
-    lines = []
+    lines, any_beats = [], False
     by = {(r["scenario"], r["grid_size"], r["n_bulldozers"], r["learner"]): r for r in results}
     for (s, n, k, name), team in sorted(by.items()):
         if name != "team":
@@ -118,13 +118,14 @@ def beats_team(results: list[dict]) -> list[str]:
             continue
         best = max(learned, key=lambda r: np.mean(r["final_mean"]))
         st, tm = seed_stats(best["final_mean"]), np.mean(team["final_mean"])
+        any_beats |= bool(st["ci_low"] > tm)
         verdict = ("**beats it**" if st["ci_low"] > tm else
                    "does not beat it" if st["ci_high"] < tm else "cannot be told apart from it")
         lines.append(f"- {s}, {n}×{n}, k = {k}: the best learner, {LEARNERS[best['learner']].label} "
                      f"({_ci(best['final_mean'])}), {verdict} (team heuristic {tm:.0f}).")
     if not lines:
         return ["No cell with a learner has run yet."]
-    if not any("**beats it**" in line for line in lines):
+    if not any_beats:
         lines.insert(0, "**No learner beats the team heuristic in any cell that has run.**\n")
     return lines
 
@@ -195,7 +196,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     copy_to, figures = docs / "results" / "multi", docs / "figures" / "multi"
     spec_path = next((p for p in (root / BENCHMARK_FILE, folder / BENCHMARK_FILE) if p.exists()), None)
     spec = json.loads(spec_path.read_text()) if spec_path else None
-    copy_results([r["name"] for r in results], folder, root / BENCHMARK_FILE, copy_to)
+    copy_results([r["name"] for r in results], folder, spec_path, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
     lines = _header(protocol) + ["## Headline", "",
                                  *[x for sc in SCENARIOS for x in headline(results, sc, _headline_n(results, sc))],

@@ -237,16 +237,16 @@ def cost_lines(results: dict, grid_file: Path) -> list[str]:
     return lines
 
 
-def copy_results(names, src_dir: Path, spec: Path, copy_dir: Path) -> None:
+def copy_results(names, src_dir: Path, spec: Path | None, copy_dir: Path) -> None:
     """Copy the compact results ``<name>.json`` of ``src_dir`` and the run's ``spec``
-    file (when it exists; it keeps the wall times once the run folder is gone) into
+    file (when there is one; it keeps the wall times once the run folder is gone) into
     ``copy_dir``, unless they are already there."""
     if copy_dir.resolve() == src_dir.resolve():
         return
     copy_dir.mkdir(parents=True, exist_ok=True)
     for name in names:
         shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
-    if spec.exists():
+    if spec is not None and spec.exists():
         shutil.copy2(spec, copy_dir / spec.name)
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.runs.folder import EPISODES
+
 CURVE_POINTS = 200  # points per seed in the stored learning curves
 
 
@@ -48,7 +50,7 @@ def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarr
 def read_episodes(run_dir: Path) -> np.ndarray:
     """A training run's ``episodes.csv`` as a float array, one row per episode, columns
     seed, episode, return, length, died, contained (:mod:`baselines.runs.folder`)."""
-    return np.loadtxt(Path(run_dir) / "episodes.csv", delimiter=",", skiprows=1, ndmin=2)
+    return np.loadtxt(Path(run_dir) / EPISODES, delimiter=",", skiprows=1, ndmin=2)
 
 
 def summarize_run_dir(run_dir: Path, cfg: dict, last: int) -> dict:
