@@ -27,10 +27,14 @@ def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
     for c in all_cells:
         ln = LEARNERS[c.learner]
         assert c.grid_size in ln.grid_sizes and c.n_bulldozers in ln.bulldozers
+        assert (c.scenario, c.grid_size, c.n_bulldozers) not in ln.cut
         assert Cell.from_name(c.name) == c
+    names = {c.name for c in all_cells}
     assert not any(c.learner == "vdn-ds" and c.n_bulldozers == 1 for c in all_cells)
-    assert {c.grid_size for c in all_cells if c.learner == "mappo"} == {14}
-    assert len({c.name for c in all_cells}) == len(all_cells) == 82
+    assert {c.grid_size for c in all_cells if c.learner in ("mappo", "dq", "vdn-ds")} == {14}
+    assert {c.grid_size for c in all_cells if c.learner == "ds"} == {14, 20}
+    assert "wildland-wind_N20_k4_ds" in names and "paper_N20_k4_ds" not in names  # the cut
+    assert len(names) == len(all_cells) == 71
     kinds = [LEARNERS[c.learner].kind for c in all_cells]
     assert kinds.index("value") > len(kinds) - 1 - kinds[::-1].index("heuristic")  # heuristics first
 

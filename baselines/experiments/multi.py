@@ -3,7 +3,7 @@
 A *cell* is (scenario, grid size N, bulldozers k, learner). The benchmark
 (``docs/multi_bulldozer.md``) is every cell of :func:`cells`: the two scenarios x
 k in {1, 2, 4} x N in {14, 20} x the learners, less the cuts the budget made
-(:data:`LEARNERS`: each learner's N and k). Each cell runs ``seeds`` seeds.
+(:data:`LEARNERS`: each learner's N and k, less its cut cells). Each cell runs ``seeds`` seeds.
 
 The rules of a cell (:func:`fire_config`): the scenario's fields on N x N with k
 bulldozers, ``max_cycles = 2 N^2`` (a step limit that no heuristic episode reached: the
@@ -48,6 +48,11 @@ class Learner:
     options: tuple = ()  # (key, value) pairs: the LearnerConfig changes, the heuristic, ...
     grid_sizes: tuple = (14, 20)  # the N it runs on
     bulldozers: tuple = (1, 2, 4)  # the k it runs on
+    cut: tuple = ()    # (scenario, N, k) of those that the budget cut
+
+    def runs_on(self, scenario: str, grid_size: int, n_bulldozers: int) -> bool:
+        return (grid_size in self.grid_sizes and n_bulldozers in self.bulldozers
+                and (scenario, grid_size, n_bulldozers) not in self.cut)
 
     def option(self, key: str, default=None):
         return dict(self.options).get(key, default)
@@ -55,16 +60,19 @@ class Learner:
 
 # The budget's cuts (docs/baselines.md, "The multi-bulldozer benchmark"): the CNN trains
 # about 10x slower than the MLP on CPU, so it runs at k = 2 on 14 x 14 only; BenchMARL's
-# learners collect about 200 frames/s, so they run on 14 x 14 only. The heuristics also
-# run on 32 x 32, the reference for larger grids.
+# learners collect about 200 frames/s, so they run on 14 x 14 only; the measured cells left
+# room on 20 x 20 for one value learner, the shared Dueling-SARSA, and not on the paper's
+# fire at k = 4, where its collapsed episodes run long. The heuristics also run on
+# 32 x 32, the reference for larger grids.
 LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
     Learner("team", "team heuristic", "heuristic", (("policy", "team"),), grid_sizes=(14, 20, 32)),
     Learner("clockwise", "k clockwise agents", "heuristic", (("policy", "clockwise"),),
             grid_sizes=(14, 20, 32)),
-    Learner("ds", "shared Dueling-SARSA", "value", (("algo", "dueling-sarsa"),)),
-    Learner("dq", "shared Dueling Q", "value", (("algo", "dueling-q"),)),
+    Learner("ds", "shared Dueling-SARSA", "value", (("algo", "dueling-sarsa"),),
+            cut=(("paper", 20, 4),)),
+    Learner("dq", "shared Dueling Q", "value", (("algo", "dueling-q"),), grid_sizes=(14,)),
     Learner("vdn-ds", "VDN Dueling-SARSA", "value", (("algo", "dueling-sarsa"), ("mixer", "vdn")),
-            bulldozers=(2, 4)),
+            grid_sizes=(14,), bulldozers=(2, 4)),
     Learner("cnn-ds", "CNN Dueling-SARSA", "value", (("algo", "dueling-sarsa"), ("net", "cnn")),
             grid_sizes=(14,), bulldozers=(2,)),
     Learner("mappo", "MAPPO (BenchMARL)", "benchmarl", (("algorithm", "mappo"),), grid_sizes=(14,)),
@@ -140,7 +148,7 @@ def cells(scenarios=tuple(SCENARIOS), grid_sizes=GRID_SIZES, bulldozers=BULLDOZE
     return [Cell(s, n, k, name)
             for group in (heuristic, learned) for n in sorted(grid_sizes) for k in sorted(bulldozers)
             for s in scenarios for name in group
-            if n in LEARNERS[name].grid_sizes and k in LEARNERS[name].bulldozers]
+            if LEARNERS[name].runs_on(s, n, k)]
 
 
 def fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
