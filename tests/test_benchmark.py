@@ -16,7 +16,7 @@ from baselines.cli import main as cli
 from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
 from baselines.experiments.cell_results import greedy_summary, training_summary
 from baselines.experiments.multi import LEARNERS, Cell, Protocol, cells, fire_config
-from baselines.experiments.multi_report import REPORT, load_cells, write_multi_report
+from baselines.experiments.multi_report import REPORT, cost, load_cells, write_multi_report
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 TINY = Protocol(seeds=2, episodes=12, demos=4, frames=400, eval_episodes=6)
@@ -161,6 +161,18 @@ def test_the_readme_shows_the_reports_headline_and_cell_count():
     ran, total = len(load_cells(DOCS / "results" / "multi")[0]), len(cells())
     assert (f"All {total} cells have run" if ran == total
             else f"So far {ran} of the {total} cells have run") in readme
+
+
+def test_the_cost_line_by_hand():
+    results = [{"learner_kind": "value", "wall_s": 5400.0},
+               {"learner_kind": "heuristic", "wall_s": 1800.0}]
+    assert cost(results, None, 3) == [
+        "2 of the benchmark's 3 cells have run, at 2.00 process-hours (heuristic 0.50, value 1.50). "
+        "Each cell is one process of one torch thread; its minutes are in the tables."]
+    spec = {"wall_s_sessions": [3600.0, 1800.0]}
+    assert cost(results, spec, 2)[0].startswith("All 2 cells of the benchmark have run, at 2.00")
+    assert cost(results, spec, 2)[1] == ("Wall time of the `ffire benchmark` invocations: "
+                                         "1.50 h over 2 invocation(s).")
 
 
 def test_cli_benchmark_names_bad_input(tmp_path, capsys):

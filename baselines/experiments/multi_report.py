@@ -178,7 +178,9 @@ def cost(results: list[dict], spec: dict | None, expected: int) -> list[str]:
         by_kind[r["learner_kind"]] = by_kind.get(r["learner_kind"], 0.0) + r["wall_s"]
     total = sum(by_kind.values())
     parts = ", ".join(f"{k} {v / 3600:.2f}" for k, v in sorted(by_kind.items()))
-    lines = [f"{len(results)} of the benchmark's {expected} cells have run, at "
+    ran = (f"All {expected} cells of the benchmark have run" if len(results) == expected
+           else f"{len(results)} of the benchmark's {expected} cells have run")
+    lines = [f"{ran}, at "
              f"{total / 3600:.2f} process-hours ({parts}). Each cell is one process of one "
              f"torch thread; its minutes are in the tables."]
     if spec and spec.get("wall_s_sessions"):
