@@ -14,6 +14,7 @@ from baselines.agents.rollout import EpisodeLog, run_episodes
 from baselines.agents.team import TeamPolicy
 from baselines.cli import main as cli
 from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
+from baselines.experiments import multi_figures
 from baselines.experiments.cell_results import greedy_summary, training_summary
 from baselines.experiments.multi import LEARNERS, Cell, Protocol, cells, fire_config
 from baselines.experiments.multi_report import REPORT, cost, load_cells, write_multi_report
@@ -161,6 +162,20 @@ def test_the_readme_shows_the_reports_headline_and_cell_count():
     ran, total = len(load_cells(DOCS / "results" / "multi")[0]), len(cells())
     assert (f"All {total} cells have run" if ran == total
             else f"So far {ran} of the {total} cells have run") in readme
+
+
+def test_return_against_k_names_every_learner_when_the_last_panel_has_only_heuristics(
+        tmp_path, monkeypatch):
+    figs = []
+    monkeypatch.setattr(multi_figures, "_save", lambda fig, path, plt: figs.append(fig))
+    results = [dict(scenario="paper", grid_size=n, n_bulldozers=1, learner=name,
+                    final_mean=[1.0, 2.0])
+               for n, name in ((14, "team"), (14, "ds"), (32, "team"))]
+    multi_figures.return_vs_k(results, "paper", tmp_path / "k.png")
+    legends = [ax.get_legend() for ax in figs[0].axes if ax.get_legend()]
+    multi_figures._pyplot().close(figs[0])
+    assert [[t.get_text() for t in lg.get_texts()] for lg in legends] == [
+        ["team heuristic", "shared Dueling-SARSA"]]
 
 
 def test_the_cost_line_by_hand():

@@ -48,7 +48,9 @@ def return_vs_k(results: list[dict], scenario: str, path: Path) -> None:
         ax.set_xticks(sorted({r["n_bulldozers"] for r in rs}))
         ax.set_ylabel("return")
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, loc="lower right")
+    # the panel with the most learners names them all: the colours are the same in every panel
+    fullest = max(axes[0], key=lambda ax: len(ax.get_legend_handles_labels()[1]))
+    fullest.legend(fontsize=7, loc="best")
     _save(fig, path, plt)
 
 
