@@ -62,9 +62,9 @@ class Learner:
 # about 10x slower than the MLP on CPU, so it runs at k = 2 on 14 x 14 only; BenchMARL's
 # learners collect about 200 frames/s, so they run on 14 x 14 only; the measured cells left
 # room on 20 x 20 for one value learner, the shared Dueling-SARSA, and not on the paper's
-# fire at k = 4, where it is still learning after 1000 episodes and its episodes run long
-# (the paper's k = 2 cell took 34 min on 20 x 20). The heuristics also run on
-# 32 x 32, the reference for larger grids.
+# fire at k = 4 (its k = 2 cell there, still learning after 1000 episodes, took 34 min
+# against 3 on 14 x 14). The heuristics also run on 32 x 32, the reference for larger
+# grids.
 LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
     Learner("team", "team heuristic", "heuristic", (("policy", "team"),), grid_sizes=(14, 20, 32)),
     Learner("clockwise", "k clockwise agents", "heuristic", (("policy", "clockwise"),),

@@ -80,6 +80,7 @@ def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
             ax.axhline(np.mean(team[0]["final_mean"]), color="k", ls="--", lw=1, label="team heuristic")
         ax.set_title(f"{scenario}, {n}×{n}, k = {k}")
         ax.set_xlabel("env steps per seed")
+        ax.locator_params(axis="x", nbins=5)  # six-digit step counts overlap at the default
         ax.set_ylabel("return")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
