@@ -13,8 +13,8 @@ import pytest
 from baselines.agents.rollout import EpisodeLog, run_episodes
 from baselines.agents.team import TeamPolicy
 from baselines.cli import main as cli
-from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
 from baselines.experiments import multi_figures
+from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
 from baselines.experiments.cell_results import greedy_summary, training_summary
 from baselines.experiments.multi import LEARNERS, Cell, Protocol, cells, fire_config
 from baselines.experiments.multi_report import REPORT, cost, load_cells, write_multi_report

@@ -3,7 +3,7 @@
 A *cell* is (scenario, grid size N, bulldozers k, learner). The benchmark
 (``docs/multi_bulldozer.md``) is every cell of :func:`cells`: the two scenarios x
 k in {1, 2, 4} x N in {14, 20} x the learners, less the cuts the budget made
-(:data:`LEARNERS`: each learner's N and k, less its cut cells). Each cell runs ``seeds`` seeds.
+(:data:`LEARNERS`: each learner's N, k and cut cells). Each cell runs ``seeds`` seeds.
 
 The rules of a cell (:func:`fire_config`): the scenario's fields on N x N with k
 bulldozers, ``max_cycles = 2 N^2`` (a step limit that no heuristic episode reached: the

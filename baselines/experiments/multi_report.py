@@ -118,8 +118,9 @@ def beats_team(results: list[dict]) -> list[str]:
             continue
         best = max(learned, key=lambda r: np.mean(r["final_mean"]))
         st, tm = seed_stats(best["final_mean"]), np.mean(team["final_mean"])
-        any_beats |= bool(st["ci_low"] > tm)
-        verdict = ("**beats it**" if st["ci_low"] > tm else
+        beats = bool(st["ci_low"] > tm)
+        any_beats |= beats
+        verdict = ("**beats it**" if beats else
                    "does not beat it" if st["ci_high"] < tm else "cannot be told apart from it")
         lines.append(f"- {s}, {n}×{n}, k = {k}: the best learner, {LEARNERS[best['learner']].label} "
                      f"({_ci(best['final_mean'])}), {verdict} (team heuristic {tm:.0f}).")
