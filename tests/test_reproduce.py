@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 from baselines import cli
-from baselines.experiments.grid import RESULTS, reproduce
+from baselines.experiments.grid import RESULTS, LocalBackend, reproduce
 from baselines.experiments.paper import MEANS as PAPER_MEANS
 from baselines.experiments.protocol import Setting, grid, grid_options, setting_config
 from baselines.experiments.report import load_results, write_report
@@ -171,6 +172,71 @@ def test_a_stopped_grid_checkpoints_its_setting_and_starts_no_other(tmp_path, st
     time.sleep(2.0)
     assert csv.stat().st_size == size
     _assert_checkpointed_where_it_stopped(csv.parent)
+
+
+def _backend_job(kind: str, marker: str):
+    """A setting for the local backend: ``quick`` returns, ``fail`` raises, ``die``
+    exits without a reply, ``long`` runs until it is stopped, as a trainer does."""
+    if kind == "quick":
+        return {"kind": kind}
+    if kind == "fail":
+        raise ValueError("a bad setting")
+    if kind == "die":
+        os._exit(3)
+    from baselines.runs.signals import stop_requests
+
+    with stop_requests() as stop:
+        Path(marker).write_text("running")
+        while not stop:
+            time.sleep(0.01)
+    Path(marker).write_text("stopped")
+    raise KeyboardInterrupt("checkpoint written")
+
+
+def _in_thread(fn, timeout: float = 60.0) -> None:
+    t = threading.Thread(target=fn, daemon=True)
+    t.start()
+    t.join(timeout)
+    assert not t.is_alive(), f"{fn.__name__} hung"
+
+
+def test_a_grid_stopped_at_its_tail_stops_its_setting_and_exits(tmp_path):
+    # one setting has finished, the other runs: a process pool would have an idle
+    # worker here, and stopping it (it holds the pool's queue lock) hung the grid
+    marker = tmp_path / "marker"
+    runner = LocalBackend(_backend_job, ["quick", "long"], lambda k: (k, str(marker)), jobs=2)
+    done = []
+    while not done:
+        done += runner.wait(timeout=1.0)
+    assert done == [("quick", {"kind": "quick"})] and list(runner.running.values()) == ["long"]
+    _wait_for(marker.exists)
+
+    def stop_and_close():
+        runner.stop()
+        runner.close()
+
+    _in_thread(stop_and_close)
+    assert marker.read_text() == "stopped" and not runner.busy
+
+
+def test_a_settings_error_reaches_the_grid_with_its_traceback(tmp_path):
+    runner = LocalBackend(_backend_job, ["fail"], lambda k: (k, ""), jobs=1)
+    with pytest.raises(ValueError, match="a bad setting") as info:
+        while runner.busy:
+            runner.wait(timeout=1.0)
+    assert "_backend_job" in str(info.value.__cause__)  # where in the setting it failed
+    runner = LocalBackend(_backend_job, ["die"], lambda k: (k, ""), jobs=1)
+    with pytest.raises(RuntimeError, match=r"die: its process exited \(code 3\) without a result"):
+        while runner.busy:
+            runner.wait(timeout=1.0)
+    runner.close()
+
+
+def _wait_for(condition, timeout: float = 60.0) -> None:
+    t0 = time.time()
+    while not condition() and time.time() - t0 < timeout:
+        time.sleep(0.05)
+    assert condition()
 
 
 def test_settings_die_with_a_killed_grid(tmp_path, start_cli):

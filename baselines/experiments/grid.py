@@ -23,10 +23,11 @@ figures.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
 import multiprocessing
 import time
+import traceback
+from multiprocessing import connection as mp_connection
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ from baselines.learning.trainer import Stream, stream_seed
 from baselines.runs.checkpoint import write_json_atomic
 from baselines.runs.folder import CONFIG, config_diff, identity
 from baselines.runs.signals import set_parent_death_signal, sigterm_interrupts
-from baselines.runs.workers import train_run
+from baselines.runs.workers import CHECKPOINT_WAIT_S, train_run
 from ffire_marl.config import FireConfig
 
 RESULTS = "results"
@@ -175,44 +176,104 @@ def _check_finished(root: Path, configs: dict, seeds: int, episodes: int, last: 
 # backends: where the settings run
 # --------------------------------------------------------------------------------------
 class LocalBackend:
-    """``jobs`` settings at once, each in a process of its own that dies with this one
-    (a killed grid must not leave trainers behind that a restarted grid would race for
-    the same run folders)."""
+    """``jobs`` settings at once, each in a fresh process of its own that dies with this
+    one (a killed grid must not leave trainers behind that a restarted grid would race
+    for the same run folders).
+
+    Not a process pool: stopping a pool means signalling its idle workers too, and an
+    idle worker waits for work holding the pool's queue lock; killed, it takes the lock
+    with it, and the stopped settings' workers then hang on it instead of exiting."""
 
     def __init__(self, job, todo: list, args, jobs: int):
         """``job(*args(item))`` runs each item of ``todo`` (``job`` and the arguments
         must pickle)."""
-        ctx = multiprocessing.get_context("spawn")  # torch and numba do not like fork
-        self.pool = cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
-                                           initializer=set_parent_death_signal)
+        self.ctx = multiprocessing.get_context("spawn")  # torch and numba do not like fork
         self.job, self.args, self.jobs = job, args, max(1, jobs)
         self.queue = list(todo)
-        self.running: dict = {}
+        self.running: dict = {}  # the reply pipe of each item's process -> the item
+        self.procs: dict = {}  # the same pipe -> the process
 
     @property
     def busy(self) -> bool:
         return bool(self.running or self.queue)
 
     def wait(self, timeout: float) -> list[tuple[object, dict]]:
-        # submitted only as a process frees: the pool would otherwise hand one more to a
-        # worker whose setting a Ctrl-C just stopped, and start it
         while self.queue and len(self.running) < self.jobs:
-            s = self.queue.pop(0)
-            self.running[self.pool.submit(self.job, *self.args(s))] = s
-        done, _ = cf.wait(list(self.running), timeout=timeout, return_when=cf.FIRST_COMPLETED)
-        return [(self.running.pop(f), f.result()) for f in done]
+            self._start(self.queue.pop(0))
+        done = []
+        for conn in mp_connection.wait(list(self.running), timeout=timeout):
+            item, proc = self.running.pop(conn), self.procs.pop(conn)
+            try:
+                result, error, trace = conn.recv()
+            except EOFError:
+                proc.join()
+                raise RuntimeError(f"{getattr(item, 'name', item)}: its process exited "
+                                   f"(code {proc.exitcode}) without a result") from None
+            finally:
+                conn.close()
+            proc.join()
+            if error is not None:
+                raise error from _ChildTraceback(trace)
+            done.append((item, result))
+        return done
+
+    def _start(self, item) -> None:
+        conn, child_end = self.ctx.Pipe(duplex=False)
+        # not a daemon: a setting may start its own worker processes; it dies with this
+        # process all the same (set_parent_death_signal)
+        proc = self.ctx.Process(target=_run_job, args=(child_end, self.job, self.args(item)))
+        proc.start()
+        child_end.close()
+        self.running[conn], self.procs[conn] = item, proc
 
     def stop(self) -> None:
-        """SIGTERM to the pool's processes: a running setting checkpoints where it is
-        and stops (:func:`baselines.runs.signals.stop_requests`), an idle one exits."""
-        if hasattr(self.pool, "terminate_workers"):  # Python >= 3.14
-            self.pool.terminate_workers()
-            return
-        for proc in list((self.pool._processes or {}).values()):  # the same, before 3.14
-            proc.terminate()
+        """SIGTERM to the running settings: each checkpoints where it is and stops
+        (:func:`baselines.runs.signals.stop_requests`)."""
+        for proc in self.procs.values():
+            if proc.is_alive():
+                proc.terminate()
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        """Wait for the processes left (stopped ones write their checkpoints first)."""
+        deadline = time.monotonic() + CHECKPOINT_WAIT_S
+        for conn, proc in self.procs.items():
+            while proc.exitcode is None and time.monotonic() < deadline:
+                _discard_replies(conn)  # a reply left unread would block its sender
+                proc.join(0.2)
+            if proc.exitcode is None:
+                proc.kill()
+                proc.join()
+            conn.close()
+        self.running.clear()
+        self.procs.clear()
+
+
+def _run_job(conn, job, args) -> None:  # pragma: no cover - runs in the child
+    """A setting's process: ``job(*args)``, its result or its error sent back."""
+    set_parent_death_signal()
+    try:
+        reply = (job(*args), None, None)
+    except BaseException as e:  # a stopped setting's KeyboardInterrupt too
+        reply = (None, e, traceback.format_exc())
+    try:
+        conn.send(reply)
+    except Exception as e:  # an error that does not pickle still reaches the parent
+        conn.send((None, RuntimeError(f"{reply[1]!r} (unpicklable: {e})"), reply[2]))
+
+
+def _discard_replies(conn) -> None:
+    try:
+        while conn.poll():
+            conn.recv()
+    except (EOFError, OSError):
+        pass
+
+
+class _ChildTraceback(Exception):
+    """The traceback of an error raised in a setting's process, chained to it."""
+
+    def __str__(self) -> str:
+        return "\n" + self.args[0]
 
 
 class RayBackend:
