@@ -17,11 +17,12 @@ from baselines import cli
 from baselines.experiments.grid import RESULTS, LocalBackend, reproduce
 from baselines.experiments.paper import MEANS as PAPER_MEANS
 from baselines.experiments.protocol import Setting, grid, grid_options, setting_config
-from baselines.experiments.report import load_results, write_report
+from baselines.experiments.report import NOTES, load_results, write_report
 from baselines.experiments.statistics import seed_stats
 from baselines.experiments.summaries import summarize_episodes
 
 TINY = dict(seeds=2, episodes=12, last=5)
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @pytest.fixture(scope="module")
@@ -459,3 +460,16 @@ def test_results_written_before_a_config_field_existed_still_count_as_finished(t
     again = reproduce(old, settings, backend="local", jobs=1, progress=False, **TINY)
     assert [r["final_mean"] for r in again] == [r["final_mean"] for r in results]
     assert {p.name: p.read_bytes() for p in (old / RESULTS).glob("*.json")} == before
+
+
+@pytest.mark.parametrize("folder, page", [
+    ("results", "reproduction.md"),  # the grid
+    ("results/implementation", "results/implementation/reproduction.md"),  # the dueling rerun
+])
+def test_the_committed_reports_regenerate_from_the_committed_results(tmp_path, monkeypatch,
+                                                                      folder, page):
+    committed = DOCS / page
+    if (committed.parent / NOTES).exists():  # the report links the notes beside it
+        (tmp_path / NOTES).write_text("")
+    monkeypatch.chdir(DOCS.parent)  # the page names its folder as given
+    assert write_report(Path("docs") / folder, tmp_path).read_text() == committed.read_text()
