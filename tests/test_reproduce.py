@@ -131,10 +131,15 @@ def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
     _assert_checkpointed_where_it_stopped(csv.parent)
 
 
-def _wait_for_rows(csv: Path, size: int = 2000, timeout: float = 60.0) -> None:
+def _wait_for_rows(csv: Path, size: int = 2000) -> None:
+    _wait_for(lambda: csv.exists() and csv.stat().st_size >= size)
+
+
+def _wait_for(condition, timeout: float = 60.0) -> None:
     t0 = time.time()
-    while (not csv.exists() or csv.stat().st_size < size) and time.time() - t0 < timeout:
+    while not condition() and time.time() - t0 < timeout:
         time.sleep(0.05)
+    assert condition()
 
 
 def _assert_checkpointed_where_it_stopped(run_dir):
@@ -231,13 +236,6 @@ def test_a_settings_error_reaches_the_grid_with_its_traceback(tmp_path):
         while runner.busy:
             runner.wait(timeout=1.0)
     runner.close()
-
-
-def _wait_for(condition, timeout: float = 60.0) -> None:
-    t0 = time.time()
-    while not condition() and time.time() - t0 < timeout:
-        time.sleep(0.05)
-    assert condition()
 
 
 def test_settings_die_with_a_killed_grid(tmp_path, start_cli):
