@@ -20,14 +20,16 @@ import numpy as np
 
 from ffire_marl.config import EXTRA_PLANES, FireConfig, ring_cells
 from ffire_marl.rng import stream_state
-from ffire_marl.rules import (ACTION_DELTAS, BEARINGS, BLOCKED, BURNING, BURNT, DIAGONAL_HEAT,
-                              DUG, GRASS, N_ACTIONS, PLANE_BURNING, PLANE_DUG, PLANE_OTHERS,
-                              PLANE_SELF, TRAVERSABLE, X_AGENT_0, Outcome, Rules, Scratch, State,
-                              action_mask_kernel, observe_kernel, reset_kernel, step_kernel)
+from ffire_marl.rules import (ACTION_DELTAS, BEARINGS, BLOCKED, BURNABLE, BURNING, BURNT,
+                              DIAGONAL_HEAT, DUG, EAST, GRASS, N_ACTIONS, NORTH, PLANE_BURNING,
+                              PLANE_DUG, PLANE_OTHERS, PLANE_SELF, SOUTH, TRAVERSABLE, WEST,
+                              X_AGENT_0, Outcome, Rules, Scratch, State, action_mask_kernel,
+                              observe_kernel, reset_kernel, step_kernel)
 from ffire_marl.terrain import TERRAIN_CODES, lattice_size
 
-__all__ = ["ACTION_DELTAS", "BLOCKED", "BURNING", "BURNT", "DUG", "GRASS", "N_ACTIONS",
-           "PLANE_BURNING", "PLANE_DUG", "PLANE_OTHERS", "PLANE_SELF", "FireCore", "StepResult"]
+__all__ = ["ACTION_DELTAS", "BLOCKED", "BURNING", "BURNT", "DUG", "EAST", "GRASS", "N_ACTIONS",
+           "NORTH", "PLANE_BURNING", "PLANE_DUG", "PLANE_OTHERS", "PLANE_SELF", "SOUTH", "WEST",
+           "FireCore", "StepResult"]
 
 # --------------------------------------------------------------------------------------
 # the batched core
@@ -45,10 +47,11 @@ class StepResult:
     houses: np.ndarray           # (B,) int64: houses that caught fire on this step
 
 
-STATE_KEYS = ("cell", "kind", "temperature", "fuel", "fuel0", "threshold", "heat", "pos",
-              "alive", "hidden", "origins", "n_burning", "n_grass", "n_burnable",
-              "houses_burnt", "contained", "escaped", "done", "steps", "rng_state")
-"""The arrays that are a core's whole state (:meth:`FireCore.state_dict`)."""
+STATE_KEYS = State._fields
+"""The arrays that are a core's whole state (:meth:`FireCore.state_dict`): the kernels'
+``State``, field by field, under the names of the core's attributes."""
+_OLD_KEYS = {"n_grass": "n_undamaged"}
+"""State keys of checkpoints written before a rename, and their names now."""
 _LATER_KEYS = ("kind", "fuel0", "threshold", "heat", "origins", "n_burnable", "houses_burnt",
                "hidden")
 """State a core of the paper's grass field can rebuild when a saved state lacks it."""
@@ -78,7 +81,8 @@ def _rules(config: FireConfig) -> Rules:
     fixed = config.terrain_map is not None
     t = config.ignition_temperature
     return Rules(
-        kinds=config.kind_table(), traversable=TRAVERSABLE, wind=wind_factors(config),
+        kinds=config.kind_table(), burnable=BURNABLE, traversable=TRAVERSABLE,
+        wind=wind_factors(config),
         n_dirs=8 if config.diagonal_spread else 4,
         start_temperature=math.nan if t is None else float(t),
         terrain=-1 if fixed else TERRAIN_CODES[config.terrain],
@@ -119,8 +123,9 @@ class FireCore:
     ``threshold`` and ``heat`` (B, N, N) float64, ``pos`` (B, k, 2) int64 (x, y),
     ``alive`` and ``hidden`` (B, k) bool (``hidden``: out of the observations, see
     ``FireConfig.hide_after_offgrid_move``), ``origins`` (B, fires, 2) the cells the fires
-    started in, ``n_burning``, ``n_grass`` (cells that can still burn), ``n_burnable``
-    (cells that could at the start), ``houses_burnt``, ``steps`` (B,) int64, ``contained``
+    started in, ``n_burning``, ``n_undamaged`` (cells that can burn and never burnt nor
+    were dug; ``n_grass`` is its old name), ``n_burnable`` (cells that could burn at the
+    start), ``houses_burnt``, ``steps`` (B,) int64, ``contained``
     (containment reward paid), ``escaped`` (a border cell has burned, so the fire can
     never be contained) and ``done`` (B,) bool.
     """
@@ -140,7 +145,7 @@ class FireCore:
         self.pos = np.zeros((B, K, 2), np.int64)
         self.alive, self.hidden = np.zeros((B, K), np.bool_), np.zeros((B, K), np.bool_)
         self.origins = np.zeros((B, F, 2), np.int64)
-        self.n_burning, self.n_grass = np.zeros(B, np.int64), np.zeros(B, np.int64)
+        self.n_burning, self.n_undamaged = np.zeros(B, np.int64), np.zeros(B, np.int64)
         self.n_burnable, self.houses_burnt = np.zeros(B, np.int64), np.zeros(B, np.int64)
         self.contained, self.escaped = np.zeros(B, np.bool_), np.zeros(B, np.bool_)
         self.done = np.ones(B, np.bool_)  # nothing to step before the first reset
@@ -148,18 +153,12 @@ class FireCore:
         self.rng_state = np.zeros(B, np.uint64)
         self.seed(seed)
         # the kernels' structs, as plain tuples of the same arrays (see rules.KERNEL)
-        self._state = tuple(State(
-            self.cell, self.kind, self.temperature, self.fuel, self.fuel0, self.threshold,
-            self.heat, self.pos, self.alive, self.hidden, self.origins, self.n_burning,
-            self.n_grass, self.n_burnable, self.houses_burnt, self.contained, self.escaped,
-            self.done, self.steps, self.rng_state))
+        self._state = tuple(State(**{k: getattr(self, k) for k in State._fields}))
         self._result = StepResult(
             rewards=np.zeros((B, K), np.float64), terminated=np.zeros(B, np.bool_),
             truncated=np.zeros(B, np.bool_), died=np.zeros((B, K), np.bool_),
             newly_contained=np.zeros(B, np.bool_), houses=np.zeros(B, np.int64))
-        r = self._result
-        self._outcome = tuple(Outcome(r.rewards, r.died, r.terminated, r.truncated,
-                                      r.newly_contained, r.houses))
+        self._outcome = tuple(Outcome(**{k: getattr(self._result, k) for k in Outcome._fields}))
         # search buffers and each env's last escape path (rules.update_containment), one
         # fire phase's ignitions and a generator's noise: scratch, not state
         cells = np.zeros(N * N, np.int64)
@@ -261,11 +260,12 @@ class FireCore:
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         """Restore :meth:`state_dict` output of a core with the same config and batch size.
 
-        Keys that start with ``_`` (scratch buffers some checkpoints hold) are ignored. A
-        state saved before the terrain existed lacks the per-cell arrays: on the paper's
-        grass field they are rebuilt (a grass map, the fire at the centre).
+        Keys that start with ``_`` (scratch buffers some checkpoints hold) are ignored; old
+        key names (``n_grass``) are read as their new ones. A state saved before the
+        terrain existed lacks the per-cell arrays: on the paper's grass field they are
+        rebuilt (a grass map, the fire at the centre).
         """
-        state = {k: v for k, v in state.items() if not k.startswith("_")}
+        state = {_OLD_KEYS.get(k, k): v for k, v in state.items() if not k.startswith("_")}
         missing = [k for k in _LATER_KEYS if k not in state]
         if missing and set(state) | set(_LATER_KEYS) == set(STATE_KEYS):
             state = self._with_grass_field(state, missing)
@@ -314,7 +314,8 @@ class FireCore:
         return out
 
     def action_masks(self, out: np.ndarray | None = None) -> np.ndarray:
-        """(B, k, 4) int8: 1 where the move stays on the grid and does not enter fire."""
+        """(B, k, 4) int8: 1 for the moves the action mask allows (``docs/environment.md``,
+        "Action mask")."""
         if out is None:
             out = np.empty((self.num_envs, self.n_bulldozers, N_ACTIONS), np.int8)
         action_mask_kernel(self._state, self._rules, out)
@@ -324,7 +325,12 @@ class FireCore:
     def undamaged_fraction(self) -> np.ndarray:
         """(B,) p = cells that can burn and never burnt nor were dug, over the cells that
         could burn at the start (N² on the paper's grass field)."""
-        return self.n_grass / self.n_burnable
+        return self.n_undamaged / self.n_burnable
+
+    @property
+    def n_grass(self) -> np.ndarray:
+        """The old name of ``n_undamaged`` (it counts trees and houses too)."""
+        return self.n_undamaged
 
     def _with_grass_field(self, state: dict, missing: list[str]) -> dict:
         cfg = self.config

@@ -41,10 +41,10 @@ planes are indexed ``[plane, y, x]``.
 ## Action Space
 
 ``Discrete(4)`` per bulldozer: ``0`` = N (y - 1), ``1`` = S (y + 1), ``2`` = E (x + 1),
-``3`` = W (x - 1). There is no idle action. A move off the grid leaves the bulldozer where
-it is. ``infos[agent]["action_mask"]`` (int8, shape (4,)) is 1 for the moves that stay on
-the grid and do not enter a burning cell; masking is advisory (the env accepts every
-action in 0..3).
+``3`` = W (x - 1). There is no idle action. A move off the grid, or into water or a house,
+leaves the bulldozer where it is. ``infos[agent]["action_mask"]`` (int8, shape (4,)) is the
+action mask (``docs/environment.md``, "Action mask"); masking is advisory (the env accepts
+every action in 0..3).
 
 Actions must be integers: Python ``int``, NumPy integer scalars and 0-d integer arrays are
 accepted; ``bool``, floats (even ``1.0``), strings and arrays of other shapes raise

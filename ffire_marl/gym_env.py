@@ -10,8 +10,9 @@ rule; see ``docs/environment.md`` and :mod:`ffire_marl.forest_fire_v0` for the r
 * :class:`ForestFireEnv` -- a ``gymnasium.Env`` over ``FireCore(config, num_envs=1)``,
   registered as ``"ffire_marl/ForestFire-v0"`` (``gym.make("ffire_marl/ForestFire-v0")``).
 * :class:`ForestFireVectorEnv` (:mod:`ffire_marl.vector_env`, re-exported here) -- the
-  native ``gymnasium.vector.VectorEnv``: B fires in one ``FireCore``, each bulldozer a
-  sub-env (``gym.make_vec("ffire_marl/ForestFire-v0", num_envs=B, vectorization_mode="vector_entry_point")``).
+  native ``gymnasium.vector.VectorEnv``: B grids in one ``FireCore``, each bulldozer a
+  sub-env (``gym.make_vec("ffire_marl/ForestFire-v0", num_envs=B,
+  vectorization_mode="vector_entry_point")``; the counts are named in its module doc).
 
 ## Action Space
 
@@ -39,7 +40,7 @@ Terminated when the bulldozer dies or the fire has burnt out; truncated after
 
 ## Info
 
-``info`` has ``"action_mask"`` (int8 (4,): moves that stay on the grid and avoid fire),
+``info`` has ``"action_mask"`` (int8 (4,): ``docs/environment.md``, "Action mask"),
 ``"contained"`` (bool), ``"n_burning"`` (int), ``"undamaged_fraction"`` (float),
 ``"houses_burnt"`` (int) and ``"died"`` (bool). The vector env gives the same keys as arrays over the batch, each with
 its Gymnasium ``"_key"`` mask.
@@ -62,7 +63,7 @@ Gymnasium expects; when the first reset has no seed the core seed is drawn from
 ## Vector env
 
 :mod:`ffire_marl.vector_env` documents the vector env: its sub-envs (one per bulldozer),
-seeding per fire and the autoreset modes.
+seeding per grid and the autoreset modes.
 
 ## Version History
 

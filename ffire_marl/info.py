@@ -1,7 +1,7 @@
 """The ``info`` of every adapter, built in one place from a core.
 
-Per bulldozer: ``action_mask`` (int8 (4,): the moves that stay on the grid and do not
-enter fire), ``contained`` (the containment reward has been paid), ``n_burning``
+Per bulldozer: ``action_mask`` (int8 (4,): ``docs/environment.md``, "Action mask"),
+``contained`` (the containment reward has been paid), ``n_burning``
 (burning cells after the step), ``undamaged_fraction`` (p), ``houses_burnt`` (houses
 that caught fire in this episode), ``alive`` and ``died`` (it entered fire on this
 step). :func:`batch_info` gives them as arrays over the whole batch,

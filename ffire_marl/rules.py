@@ -14,13 +14,17 @@ step of environment b runs, in order:
 
 :func:`reset_kernel` draws a map (:mod:`ffire_marl.terrain`), the fires
 (:func:`place_fires`) and the bulldozers' start cells; :func:`observe_bulldozer` writes
-one observation. Every phase reads the rule parameters from one :data:`Rules` struct and
-the batch from one :data:`State`, both named tuples of scalars and arrays that
-:class:`ffire_marl.core.FireCore` builds once (the entry kernels take them as plain
-tuples, see ``KERNEL``).
+one observation. :func:`move_target` (where a move leads), :func:`move_allowed` (the
+action mask) and :func:`fire_enclosed` (the containment test for one fire of several)
+are the rules a policy that reads the state calls too, rather than restating them (the
+team heuristic of ``baselines`` does). Every phase reads the rule parameters from one
+:data:`Rules` struct and the batch from one :data:`State`, both named tuples of scalars
+and arrays that :class:`ffire_marl.core.FireCore` builds once (the entry kernels take
+them as plain tuples, see ``KERNEL``); State's fields are the core's attributes, by name.
 
 Conventions: grids are indexed ``[row, column]`` = ``[y, x]``; positions are stored as
-``(x, y)``; y grows downward, so "north" is y - 1. Actions: 0 = N, 1 = S, 2 = E, 3 = W.
+``(x, y)``; y grows downward, so "north" is y - 1. Actions: 0 = N, 1 = S, 2 = E, 3 = W
+(``NORTH`` .. ``WEST``).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from ffire_marl.config import HOUSE, KINDS, ROCK, WATER
+from ffire_marl.config import HOUSE, KINDS
 from ffire_marl.rng import randbelow
 from ffire_marl.terrain import clear_around, generate
 
@@ -39,18 +43,21 @@ GRASS, BURNING, BURNT, DUG = 0, 1, 2, 3
 IGNITING = 4  # transient code: ignited in this fire phase, gives heat from the next step on
 BLOCKED = 5   # a cell that never burns: water or rock (its kind says which)
 
-N_ACTIONS = 4
-ACTION_DELTAS = np.array([(0, -1), (0, 1), (1, 0), (-1, 0)], dtype=np.int64)  # (dx, dy)
 PLANE_SELF, PLANE_BURNING, PLANE_DUG, PLANE_OTHERS = 0, 1, 2, 3
-# the 8 neighbour directions: N, S, E, W (the order of the orthogonal spread), NE, NW,
-# SE, SW; their compass bearings in degrees
+# the 8 neighbour directions (dx, dy): N, S, E, W, NE, NW, SE, SW; their compass
+# bearings in degrees. The first four are the moves too (action a is direction a, see
+# move_target) and the orthogonal spread.
 NEIGHBOURS = np.array([(0, -1), (0, 1), (1, 0), (-1, 0), (1, -1), (-1, -1), (1, 1), (-1, 1)],
                       dtype=np.int64)
+NORTH, SOUTH, EAST, WEST = 0, 1, 2, 3  # the actions: directions 0..3 of NEIGHBOURS
+N_ACTIONS = 4
+ACTION_DELTAS = NEIGHBOURS[:N_ACTIONS].copy()  # (dx, dy) of each action, for numpy callers
 BEARINGS = (0.0, 180.0, 90.0, 270.0, 45.0, 315.0, 135.0, 225.0)
 DIAGONAL_HEAT = 1.0 / math.sqrt(2.0)
 # extra observation planes, by code (config.EXTRA_PLANES order); agent-id plane j is
 # code X_AGENT_0 + j
 X_NON_BURNABLE, X_HOUSE, X_BURNT, X_FUEL, X_AGENT_0 = 0, 1, 2, 3, 4
+BURNABLE = np.array([v[1] for v in KINDS.values()], np.bool_)  # by kind (config.KINDS)
 TRAVERSABLE = np.array([v[2] for v in KINDS.values()], np.bool_)
 
 # The kernels allocate nothing, so they run without numba's reference counting
@@ -62,6 +69,7 @@ KERNEL = dict(cache=True, _nrt=False)
 
 Rules = namedtuple("Rules", [
     "kinds",              # (kinds, 3) fuel, threshold, heat of each cell kind
+    "burnable",           # (kinds,) bool: can burn (else a BLOCKED cell)
     "traversable",        # (kinds,) bool: a bulldozer may enter
     "wind",               # (8,) heat multiplier per neighbour direction (wind, diagonal)
     "n_dirs",             # 4, or 8 with diagonal spread
@@ -81,19 +89,47 @@ Rules = namedtuple("Rules", [
     "hide_offgrid",       # a bulldozer whose move failed is not observed
     "planes",             # (extra planes,) codes of the extra observation planes
 ])
-State = namedtuple("State", ["cell", "kind", "temp", "fuel", "fuel0", "thresh", "heat",
-                             "pos", "alive", "hidden", "origins", "n_burning", "n_grass",
-                             "n_burnable", "houses_burnt", "contained", "escaped", "done",
-                             "steps", "rng"])
+# the fields of State are FireCore's public arrays, by the same names (core.STATE_KEYS)
+State = namedtuple("State", ["cell", "kind", "temperature", "fuel", "fuel0", "threshold",
+                             "heat", "pos", "alive", "hidden", "origins", "n_burning",
+                             "n_undamaged", "n_burnable", "houses_burnt", "contained",
+                             "escaped", "done", "steps", "rng_state"])
+# Outcome: core.StepResult's arrays, by the same names
 Outcome = namedtuple("Outcome", ["rewards", "died", "terminated", "truncated",
                                  "newly_contained", "houses"])
 Scratch = namedtuple("Scratch", ["stamp", "gen", "queue", "parent", "escape", "escape_len",
                                  "ignited", "noise", "lattice"])
+Search = namedtuple("Search", ["stamp", "queue", "parent"])  # a search's buffers, as in Scratch
 
 
 @numba.njit(inline="always", **KERNEL)
 def on_border(x, y, n):
     return x == 0 or y == 0 or x == n - 1 or y == n - 1
+
+
+# --------------------------------------------------------------------------------------
+# moves: the one definition of where a move leads and which moves the mask allows
+# --------------------------------------------------------------------------------------
+@numba.njit(inline="always", **KERNEL)
+def move_target(x, y, a):
+    """The cell (x, y) + direction a of ``NEIGHBOURS``: for a in 0..3 the cell move a
+    (N, S, E, W) aims at."""
+    return x + NEIGHBOURS[a, 0], y + NEIGHBOURS[a, 1]
+
+
+@numba.njit(inline="always", **KERNEL)
+def can_enter(kind_b, traversable, x, y):
+    """Whether a move onto (x, y) succeeds: the cell is on the grid and of a kind a
+    bulldozer may enter (else the bulldozer stays put)."""
+    N = kind_b.shape[0]
+    return 0 <= x < N and 0 <= y < N and traversable[kind_b[y, x]]
+
+
+@numba.njit(inline="always", **KERNEL)
+def move_allowed(cell_b, kind_b, traversable, x, y):
+    """Whether the action mask allows a move onto (x, y): it succeeds and the cell does
+    not burn (``docs/environment.md``, "Action mask")."""
+    return can_enter(kind_b, traversable, x, y) and cell_b[y, x] != BURNING
 
 
 # --------------------------------------------------------------------------------------
@@ -107,12 +143,12 @@ def paint_cells(s, p, b):
     for y in range(N):
         for x in range(N):
             k = s.kind[b, y, x]
-            blocked = k == WATER or k == ROCK
+            blocked = not p.burnable[k]
             s.cell[b, y, x] = BLOCKED if blocked else GRASS
-            s.temp[b, y, x] = 0.0
+            s.temperature[b, y, x] = 0.0
             s.fuel[b, y, x] = p.kinds[k, 0]
             s.fuel0[b, y, x] = p.kinds[k, 0]
-            s.thresh[b, y, x] = p.kinds[k, 1]
+            s.threshold[b, y, x] = p.kinds[k, 1]
             s.heat[b, y, x] = p.kinds[k, 2]
             if not blocked:
                 burnable += 1
@@ -127,9 +163,9 @@ def draw_fire_cell(s, p, b, f):
     span = N - 2 * p.margin
     x = y = p.margin
     for _ in range(100000):
-        x = p.margin + randbelow(s.rng, b, span)
-        y = p.margin + randbelow(s.rng, b, span)
-        ok = s.kind[b, y, x] != WATER and s.kind[b, y, x] != ROCK
+        x = p.margin + randbelow(s.rng_state, b, span)
+        y = p.margin + randbelow(s.rng_state, b, span)
+        ok = p.burnable[s.kind[b, y, x]]
         for g in range(f):
             if s.origins[b, g, 0] == x and s.origins[b, g, 1] == y:
                 ok = False
@@ -150,7 +186,7 @@ def place_fires(s, p, b):
         s.origins[b, f, 0] = x
         s.origins[b, f, 1] = y
         if p.terrain >= 0:  # generated maps keep the fire's surroundings passable
-            clear_around(s.kind[b], x, y, p.margin)
+            clear_around(s.kind[b], x, y, p.margin, p.burnable, p.traversable)
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -159,7 +195,7 @@ def ignite_fires(s, p, b):
         x, y = s.origins[b, f, 0], s.origins[b, f, 1]
         s.cell[b, y, x] = BURNING
         t = p.start_temperature
-        s.temp[b, y, x] = s.thresh[b, y, x] + 1.0 if math.isnan(t) else t
+        s.temperature[b, y, x] = s.threshold[b, y, x] + 1.0 if math.isnan(t) else t
         if on_border(x, y, s.cell.shape[1]):
             s.escaped[b] = True
 
@@ -169,7 +205,7 @@ def draw_start_cell(s, p, b, k):
     """A start cell for bulldozer k on a ring around fire k mod n_fires: a ring uniform,
     then a cell uniform on it; a cell that burns, cannot be entered or an earlier
     bulldozer took is redrawn (k > 1 starts are distinct)."""
-    rng, pos, ring_len = s.rng, s.pos, p.ring_len
+    rng, pos, ring_len = s.rng_state, s.pos, p.ring_len
     ox, oy = s.origins[b, k % p.n_fires, 0], s.origins[b, k % p.n_fires, 1]
     x, y = ox, oy
     for _ in range(100000):
@@ -200,7 +236,7 @@ def reset_kernel(mask, state, rules, use_starts, starts, scratch):
                 for x in range(N):
                     s.kind[b, y, x] = p.fixed_map[y, x]
         else:
-            generate(p.terrain, s.rng, b, s.kind[b], sc.noise, sc.lattice)
+            generate(p.terrain, s.rng_state, b, s.kind[b], sc.noise, sc.lattice)
         s.escaped[b] = False
         sc.escape_len[b] = 0
         place_fires(s, p, b)
@@ -217,11 +253,11 @@ def reset_kernel(mask, state, rules, use_starts, starts, scratch):
                 s.cell[b, y, x] = DUG
             s.alive[b, k] = True
             s.hidden[b, k] = False
-        grass = 0
+        undamaged = 0
         for y in range(N):
             for x in range(N):
-                grass += s.cell[b, y, x] == GRASS
-        s.n_grass[b] = grass
+                undamaged += s.cell[b, y, x] == GRASS
+        s.n_undamaged[b] = undamaged
         s.n_burning[b] = p.n_fires
         s.houses_burnt[b] = 0
         s.contained[b] = False
@@ -238,15 +274,12 @@ def move_and_dig(s, p, actions, b):
     unless it burns or cannot be dug (rock). A move off the grid, or into water or a
     house, fails: the bulldozer stays where it is (and, with ``p.hide_offgrid``, out of
     the observations until its next move succeeds)."""
-    cell, pos, alive, hidden = s.cell, s.pos, s.alive, s.hidden
-    N = cell.shape[1]
+    cell, pos, alive, hidden, kind_b = s.cell, s.pos, s.alive, s.hidden, s.kind[b]
     for k in range(pos.shape[1]):
         if not alive[b, k]:
             continue
-        a = actions[b, k]
-        x = pos[b, k, 0] + (a == 2) - (a == 3)
-        y = pos[b, k, 1] + (a == 1) - (a == 0)
-        if x < 0 or y < 0 or x >= N or y >= N or not p.traversable[s.kind[b, y, x]]:
+        x, y = move_target(pos[b, k, 0], pos[b, k, 1], actions[b, k])
+        if not can_enter(kind_b, p.traversable, x, y):
             hidden[b, k] = p.hide_offgrid
             continue
         hidden[b, k] = False
@@ -255,7 +288,7 @@ def move_and_dig(s, p, actions, b):
         c = cell[b, y, x]
         if c != BURNING and c != BLOCKED:
             if c == GRASS:
-                s.n_grass[b] -= 1
+                s.n_undamaged[b] -= 1
             cell[b, y, x] = DUG
 
 
@@ -279,13 +312,13 @@ def heat_neighbours(s, p, sc, out, b, x, y, n_ign):
     the cell's heat times the wind's factor for its direction, and ignites above its own
     threshold. Returns the count of cells ignited in this phase so far."""
     h = s.heat[b, y, x]
-    for d in range(4):  # orthogonal, by arithmetic, which the compiler unrolls
-        n_ign = heat_one(s, sc, out, b, x + (d == 2) - (d == 3), y + (d == 1) - (d == 0),
-                         h * p.wind[d], n_ign)
+    for d in range(4):  # orthogonal: a loop of constant length, which the compiler unrolls
+        nx, ny = move_target(x, y, d)
+        n_ign = heat_one(s, sc, out, b, nx, ny, h * p.wind[d], n_ign)
     if p.n_dirs == 8:
         for d in range(4, 8):
-            n_ign = heat_one(s, sc, out, b, x + NEIGHBOURS[d, 0], y + NEIGHBOURS[d, 1],
-                             h * p.wind[d], n_ign)
+            nx, ny = move_target(x, y, d)
+            n_ign = heat_one(s, sc, out, b, nx, ny, h * p.wind[d], n_ign)
     return n_ign
 
 
@@ -293,12 +326,12 @@ def heat_neighbours(s, p, sc, out, b, x, y, n_ign):
 def heat_one(s, sc, out, b, nx, ny, heat, n_ign):
     """``heat`` into cell (nx, ny) if it is on the grid and can burn; it ignites above
     its threshold."""
-    cell, temp = s.cell, s.temp
+    cell, temp = s.cell, s.temperature
     N = cell.shape[1]
     if ny < 0 or nx < 0 or ny >= N or nx >= N or cell[b, ny, nx] != GRASS:
         return n_ign
     temp[b, ny, nx] += heat
-    if temp[b, ny, nx] > s.thresh[b, ny, nx]:
+    if temp[b, ny, nx] > s.threshold[b, ny, nx]:
         cell[b, ny, nx] = IGNITING
         sc.ignited[n_ign] = ny * N + nx
         n_ign += 1
@@ -334,7 +367,7 @@ def spread_fire(s, p, sc, out, b):
         c = ignited[i]
         cell[b, c // N, c % N] = BURNING
     nb += n_ign
-    s.n_grass[b] -= n_ign
+    s.n_undamaged[b] -= n_ign
     s.n_burning[b] = nb
     s.houses_burnt[b] += out.houses[b]
     return nb
@@ -350,33 +383,81 @@ def search_escape(cell_b, sc, gen, n_dirs):
     Breadth-first search from every burning cell (burnt cells do not block), stopping
     at the first border cell. ``sc.stamp``/``gen`` mark visited cells without clearing a
     buffer per call; ``sc.parent`` keeps the search tree, from which the path is kept
-    (:func:`keep_escape`). Dug cells (code 3) and non-burnable ones (5) block; no cell
-    is igniting (4) during the search.
+    (:func:`keep_escape`).
     """
-    N = cell_b.shape[0]
     tail = seed_search(cell_b, sc, gen)
     if tail < 0:
         return -1 - tail, -1
-    queue = sc.queue
     head = 0
     while head < tail:
-        c = queue[head]
+        c = sc.queue[head]
         head += 1
-        y = c // N
-        x = c - y * N
-        for d in range(n_dirs):
-            nx = x + NEIGHBOURS[d, 0]
-            ny = y + NEIGHBOURS[d, 1]
-            nc = ny * N + nx
-            if cell_b[ny, nx] >= DUG or sc.stamp[nc] == gen:
-                continue
-            if on_border(nx, ny, N):
-                return nc, c
-            sc.stamp[nc] = gen
-            sc.parent[nc] = c
-            queue[tail] = nc
-            tail += 1
+        tail, border = spread_neighbours(cell_b, sc, gen, n_dirs, c, tail, True)
+        if border >= 0:
+            return border, c
     return -1, -1
+
+
+@numba.njit(**KERNEL)
+def fire_enclosed(cell_b, sc, gen, n_dirs, x, y):
+    """The containment test for the one fire started at (x, y), where several burn: True
+    when it can no longer reach the border, i.e. the region of cells neither dug nor
+    non-burnable connected to (x, y) (by the first ``n_dirs`` ``NEIGHBOURS``) holds no
+    burning cell or no border cell. ``sc``/``gen`` as in :func:`search_escape`
+    (:func:`search_buffers` makes them)."""
+    N = cell_b.shape[0]
+    c = y * N + x
+    sc.stamp[c] = gen
+    sc.parent[c] = -1
+    sc.queue[0] = c
+    head, tail = 0, 1
+    border = burning = False
+    while head < tail:
+        c = sc.queue[head]
+        head += 1
+        cy = c // N
+        border = border or on_border(c - cy * N, cy, N)
+        burning = burning or cell_b[cy, c - cy * N] == BURNING
+        if border and burning:
+            return False
+        tail, _ = spread_neighbours(cell_b, sc, gen, n_dirs, c, tail, False)
+    return True
+
+
+@numba.njit(inline="always", **KERNEL)
+def spread_neighbours(cell_b, sc, gen, n_dirs, c, tail, stop_at_border):
+    """Queue (at ``sc.queue[tail:]``, marked with ``gen``) the neighbours of cell c that
+    no cell of this search reached yet and that a fire can still spread through: neither
+    dug (3) nor non-burnable (5); no cell is igniting (4) outside the fire phase.
+    Returns (the new tail, -1); with ``stop_at_border`` (c is then never a border cell,
+    so its neighbours are on the grid) it stops at the first border neighbour,
+    unqueued: (tail, that cell)."""
+    N = cell_b.shape[0]
+    y = c // N
+    x = c - y * N
+    edge = not stop_at_border and on_border(x, y, N)
+    for d in range(n_dirs):
+        nx, ny = move_target(x, y, d)
+        if edge and not (0 <= nx < N and 0 <= ny < N):
+            continue
+        nc = ny * N + nx
+        if cell_b[ny, nx] >= DUG or sc.stamp[nc] == gen:
+            continue
+        if stop_at_border and on_border(nx, ny, N):
+            return tail, nc
+        sc.stamp[nc] = gen
+        sc.parent[nc] = c
+        sc.queue[tail] = nc
+        tail += 1
+    return tail, -1
+
+
+@numba.njit(cache=True)
+def search_buffers(n):
+    """Fresh buffers for the searches on an n x n grid (the first search is gen 1)."""
+    cells = n * n
+    return Search(np.zeros(cells, np.int64), np.zeros(cells, np.int64),
+                  np.zeros(cells, np.int64))
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -453,7 +534,7 @@ def update_containment(s, p, sc, b, n_burning):
 
 
 @numba.njit(inline="always", **KERNEL)
-def bulldozer_reward(p, contained, died, burnt_out, undamaged):
+def bulldozer_reward(p, contained, died, burnt_out, undamaged_fraction):
     """Phase 5, one bulldozer: by priority contained > died > burnt out > step, or
     (``p.priority`` False) the sum of those that apply, the step reward when none does.
     With several bulldozers a death on the containment step costs its penalty too."""
@@ -463,7 +544,7 @@ def bulldozer_reward(p, contained, died, burnt_out, undamaged):
         if died:
             return p.r_death
         if burnt_out:
-            return p.r_burnout * undamaged
+            return p.r_burnout * undamaged_fraction
         return p.r_step
     if not (contained or died or burnt_out):
         return p.r_step
@@ -473,7 +554,7 @@ def bulldozer_reward(p, contained, died, burnt_out, undamaged):
     if died:
         r += p.r_death
     if burnt_out:
-        r += p.r_burnout * undamaged
+        r += p.r_burnout * undamaged_fraction
     return r
 
 
@@ -484,7 +565,7 @@ def pay_rewards(s, p, out, b, contained, any_death, burnt_out):
     individual one only its own), plus ``p.r_house`` per house that caught fire.
     Returns the number still alive."""
     alive, died_now, rewards = s.alive, out.died, out.rewards
-    undamaged = s.n_grass[b] * (1.0 / s.n_burnable[b])
+    undamaged_fraction = s.n_undamaged[b] * (1.0 / s.n_burnable[b])
     houses = out.houses[b]
     n_alive = 0
     for k in range(alive.shape[1]):
@@ -493,7 +574,7 @@ def pay_rewards(s, p, out, b, contained, any_death, burnt_out):
         elif not died_now[b, k]:
             continue
         died = any_death if p.team else died_now[b, k]
-        r = bulldozer_reward(p, contained, died, burnt_out, undamaged)
+        r = bulldozer_reward(p, contained, died, burnt_out, undamaged_fraction)
         if houses > 0:
             r += houses * p.r_house
         rewards[b, k] = r
@@ -544,8 +625,8 @@ def extra_plane(s, code, b, y, x):
     """The value of extra plane ``code`` at cell (x, y) of env b."""
     k = s.kind[b, y, x]
     c = s.cell[b, y, x]
-    if code == X_NON_BURNABLE:
-        return 1 if (k == WATER or k == ROCK) else 0
+    if code == X_NON_BURNABLE:  # BLOCKED: a kind that cannot burn (paint_cells)
+        return 1 if c == BLOCKED else 0
     if code == X_HOUSE:
         return 1 if (k == HOUSE and c == GRASS) else 0
     if code == X_BURNT:
@@ -597,16 +678,14 @@ def observe_kernel(state, rules, out):
 
 @numba.njit(**KERNEL)
 def action_mask_kernel(state, rules, out):
-    """out[b, k, a] = 1 where move a stays on the grid, enters a cell a bulldozer may
-    enter and does not enter fire."""
+    """out[b, k, a] = 1 where bulldozer k of env b lives and :func:`move_allowed` allows
+    move a (``docs/environment.md``, "Action mask")."""
     s, p = State(*state), Rules(*rules)
-    cell, pos, alive = s.cell, s.pos, s.alive
-    B, N, _ = cell.shape
-    for b in range(B):
+    pos, alive = s.pos, s.alive
+    for b in range(pos.shape[0]):
+        cell_b, kind_b = s.cell[b], s.kind[b]
         for k in range(pos.shape[1]):
             for a in range(N_ACTIONS):
-                x = pos[b, k, 0] + (a == 2) - (a == 3)
-                y = pos[b, k, 1] + (a == 1) - (a == 0)
-                ok = (alive[b, k] and 0 <= x < N and 0 <= y < N and cell[b, y, x] != BURNING
-                      and p.traversable[s.kind[b, y, x]])
+                x, y = move_target(pos[b, k, 0], pos[b, k, 1], a)
+                ok = alive[b, k] and move_allowed(cell_b, kind_b, p.traversable, x, y)
                 out[b, k, a] = 1 if ok else 0

@@ -107,14 +107,15 @@ def generate(code, rng, b, kind_b, noise, lattice):
 
 
 @numba.njit(inline="always", **KERNEL)
-def clear_around(kind_b, x, y, reach):
-    """Cells within ``reach`` (Chebyshev) of (x, y) that are water, rock or houses become
+def clear_around(kind_b, x, y, reach, burnable, traversable):
+    """Cells within ``reach`` (Chebyshev) of (x, y) of a kind that cannot burn or cannot
+    be entered (``burnable``, ``traversable``: by kind; water, rock, houses) become
     grass."""
     N = kind_b.shape[0]
     for cy in range(max(0, y - reach), min(N, y + reach + 1)):
         for cx in range(max(0, x - reach), min(N, x + reach + 1)):
             k = kind_b[cy, cx]
-            if k == WATER or k == ROCK or k == HOUSE:
+            if not (burnable[k] and traversable[k]):
                 kind_b[cy, cx] = GRASS_KIND
 
 

@@ -37,7 +37,7 @@ def make_core(config: FireConfig | None = None, starts=((0, 0),), burning=(), du
         core.fuel[0, y, x] = 0.0
     for (x, y), f in (fuel or {}).items():
         core.fuel[0, y, x] = f
-    core.n_grass[0] = int((core.cell[0] == GRASS).sum())
+    core.n_undamaged[0] = int((core.cell[0] == GRASS).sum())
     core.n_burning[0] = int((core.cell[0] == BURNING).sum())
     return core
 
@@ -489,3 +489,71 @@ def test_a_core_state_saved_before_the_terrain_existed_loads_on_the_grass_field(
         np.testing.assert_array_equal(getattr(other, k), state[k], err_msg=k)
     with pytest.raises(ValueError, match="cannot rebuild"):
         FireCore(FireConfig(terrain="patches"), num_envs=2).load_state_dict(old)
+
+
+def test_a_core_state_saved_under_the_old_name_n_grass_loads():
+    core = FireCore(FireConfig(), num_envs=2, seed=1)
+    core.reset()
+    core.step(np.zeros((2, 1), np.int64))
+    state = core.state_dict()
+    old = {("n_grass" if k == "n_undamaged" else k): v for k, v in state.items()}
+    other = FireCore(FireConfig(), num_envs=2, seed=2)
+    other.load_state_dict(old)
+    np.testing.assert_array_equal(other.n_undamaged, core.n_undamaged)
+    assert other.n_grass is other.n_undamaged  # the old attribute name reads the same array
+
+
+def test_the_kernels_state_fields_are_the_cores_attributes_by_name():
+    from ffire_marl.core import STATE_KEYS
+    from ffire_marl.rules import State
+
+    core = FireCore(FireConfig(n_bulldozers=2), num_envs=3, seed=0)
+    assert STATE_KEYS == State._fields
+    for name, array in zip(State._fields, core._state):
+        assert array is getattr(core, name), name
+
+
+def test_one_move_table_for_the_moves_the_spread_and_the_numpy_callers():
+    from ffire_marl.rules import ACTION_DELTAS, NEIGHBOURS, move_target
+
+    assert ACTION_DELTAS.tolist() == [[0, -1], [0, 1], [1, 0], [-1, 0]]  # N, S, E, W
+    for d in range(8):
+        assert move_target(5, 5, d) == (5 + NEIGHBOURS[d, 0], 5 + NEIGHBOURS[d, 1])
+
+
+def test_the_mask_forbids_off_grid_fire_water_and_houses_but_not_rock():
+    from ffire_marl.config import GRASS_KIND, HOUSE, ROCK, WATER
+
+    grid = np.full((10, 10), GRASS_KIND, np.int8)
+    grid[4, 3], grid[6, 3], grid[5, 4] = WATER, HOUSE, ROCK  # N, S and E of (3, 5)
+    cfg = FireConfig(n_bulldozers=2, terrain_map=grid.tolist())
+    core = FireCore(cfg, num_envs=1, seed=0)
+    core.reset(starts=np.array([[[3, 5], [0, 0]]]))
+    core.cell[0, 5, 2] = BURNING  # W of (3, 5)
+    assert core.action_masks()[0].tolist() == [[0, 0, 1, 0], [0, 1, 1, 0]]
+    core.alive[0, 1] = False
+    assert core.action_masks()[0, 1].tolist() == [0, 0, 0, 0]
+
+
+def test_the_containment_test_for_one_fire_of_several():
+    from ffire_marl.rules import fire_enclosed, search_buffers
+
+    cell = np.full((10, 10), GRASS, np.int8)
+    cell[1:4, 1:4] = DUG
+    cell[2, 2] = BURNING  # fire A at (2, 2), in a dug ring
+    cell[7, 7] = BURNING  # fire B at (7, 7), open
+    sc = search_buffers(10)
+    assert fire_enclosed(cell, sc, 1, 4, 2, 2) and not fire_enclosed(cell, sc, 2, 4, 7, 7)
+    # the region reaches its burning cell only along the border row: still open
+    cell[:, :] = DUG
+    cell[0, :] = GRASS
+    cell[1, 5] = BURNT  # the fire's start, burnt out; (9, 0) burns
+    cell[0, 9] = BURNING
+    assert not fire_enclosed(cell, sc, 3, 4, 5, 1)
+    cell[0, 9] = BURNT  # nothing burns in its region any more
+    assert fire_enclosed(cell, sc, 4, 4, 5, 1)
+    cell[1, 5] = BURNING  # burning, but the diagonal way out needs 8 directions
+    cell[0, :] = DUG
+    cell[0, 4] = GRASS
+    cell[0, 5] = DUG
+    assert fire_enclosed(cell, sc, 5, 4, 5, 1) and not fire_enclosed(cell, sc, 6, 8, 5, 1)

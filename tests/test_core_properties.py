@@ -7,7 +7,26 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ffire_marl import FireConfig, FireCore
-from ffire_marl.core import BURNING, BURNT, DUG, GRASS
+from ffire_marl.config import KINDS
+from ffire_marl.core import BLOCKED, BURNING, BURNT, DUG, GRASS
+
+ENTERABLE = np.array([v[2] for v in KINDS.values()])  # by kind: a bulldozer may enter
+MOVES = np.array([(0, -1), (0, 1), (1, 0), (-1, 0)])  # N, S, E, W as (dx, dy)
+
+
+def expected_masks(core: FireCore) -> np.ndarray:
+    """docs/environment.md, "Action mask", by hand: alive, and the target cell on the
+    grid, enterable and not burning."""
+    B, K, N = core.num_envs, core.n_bulldozers, core.grid_size
+    out = np.zeros((B, K, 4), np.int8)
+    for b in range(B):
+        for k in range(K):
+            for a, (dx, dy) in enumerate(MOVES):
+                x, y = core.pos[b, k] + (dx, dy)
+                out[b, k, a] = (core.alive[b, k] and 0 <= x < N and 0 <= y < N
+                                and ENTERABLE[core.kind[b, y, x]]
+                                and core.cell[b, y, x] != BURNING)
+    return out
 
 
 @st.composite
@@ -25,6 +44,7 @@ def configs(draw):
         invert_dug_plane=draw(st.booleans()),
         heat_factor=draw(st.sampled_from([0.54, 1.0, 2.0])),
         fuel=draw(st.sampled_from([20.0, 5.0, 3.5])),
+        terrain=draw(st.sampled_from(["uniform", "uniform", "village", "river"])),
     )
 
 
@@ -53,14 +73,14 @@ def test_invariants_hold_under_random_play(cfg, seed, steps):
         expected = np.where(burned, np.maximum(fuel0 - 1, 0), fuel0)
         np.testing.assert_allclose(core.fuel, expected)
         # counters match the grids
-        np.testing.assert_array_equal(core.n_grass, (cell == GRASS).sum((1, 2)))
+        np.testing.assert_array_equal(core.n_undamaged, (cell == GRASS).sum((1, 2)))
         np.testing.assert_array_equal(core.n_burning[live], (cell == BURNING).sum((1, 2))[live])
-        # a living bulldozer never stands in fire
+        # a living bulldozer never stands in fire: on a dug cell, or rock
         for b in range(B):
             for k in range(cfg.n_bulldozers):
                 if core.alive[b, k]:
                     x, y = core.pos[b, k]
-                    assert cell[b, y, x] == DUG
+                    assert cell[b, y, x] in (DUG, BLOCKED)
         # containment is paid at most once and stays
         assert not np.any(res.newly_contained & contained0)
         assert np.all(core.contained >= contained0)
@@ -84,9 +104,10 @@ def test_invariants_hold_under_random_play(cfg, seed, steps):
                         if j != k and core.alive[b, j]:
                             others[core.pos[b, j, 1], core.pos[b, j, 0]] = 1
                     np.testing.assert_array_equal(obs[b, k, 3], others)
-        # action masks: on the grid and not into fire
+        # action masks: docs/environment.md, "Action mask"
         masks = core.action_masks()
         assert masks.dtype == np.int8 and masks.shape == (B, cfg.n_bulldozers, 4)
+        np.testing.assert_array_equal(masks, expected_masks(core))
         core.reset(core.done)
 
 

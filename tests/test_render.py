@@ -95,7 +95,7 @@ def test_ansi_matches_state():
             assert rows[y][x] == want
     assert rows[M][M] == "@" and rows[M][M + 1] == "=" and rows[M + 1][M + 1] == "B"
     assert rows[0][:2] == "=B"
-    assert text.count("+") == int(core.n_grass[0])
+    assert text.count("+") == int(core.n_undamaged[0])
 
 
 def test_save_gif_readable(tmp_path):

@@ -185,10 +185,10 @@ def test_bulldozers_cannot_enter_water_or_houses_but_drive_over_rock():
     core.step(np.array([[E_]]))
     assert core.pos[0, 0].tolist() == [0, 0] and core.hidden[0, 0]  # a failed move
     core.reset(starts=np.array([[[2, 1]]]))
-    n_grass = int(core.n_grass[0])
+    n_undamaged = int(core.n_undamaged[0])
     core.step(np.array([[S_]]))
     assert core.pos[0, 0].tolist() == [2, 2] and core.cell[0, 2, 2] == BLOCKED
-    assert core.n_grass[0] == n_grass  # rock is not dug
+    assert core.n_undamaged[0] == n_undamaged  # rock is not dug
 
 
 def test_the_burnout_reward_counts_only_cells_that_could_burn():
@@ -348,7 +348,7 @@ def test_rich_fires_keep_the_invariants_and_a_batch_equals_single_envs(cfg, seed
         res = batch.step(acts[t])
         assert not ((cell0 == BLOCKED) != (batch.cell == BLOCKED)).any()  # never burns
         np.testing.assert_array_equal(batch.kind, kind0)
-        np.testing.assert_array_equal(batch.n_grass, (batch.cell == GRASS).sum((1, 2)))
+        np.testing.assert_array_equal(batch.n_undamaged, (batch.cell == GRASS).sum((1, 2)))
         for b in range(B):
             for k in range(cfg.n_bulldozers):
                 if batch.alive[b, k]:

@@ -143,11 +143,11 @@ def test_outcomes_agree_with_the_return():
     """k = 1, contained, no death: return = 1000 + 1000 p - (length - 2)."""
     cfg = FireConfig(grid_size=10)
     log = run_episodes(TeamPolicy(cfg), cfg, 50, num_envs=16, seed=0)
-    np.testing.assert_allclose(log.returns, 1000 + 1000 * log.undamaged - (log.lengths - 2))
+    np.testing.assert_allclose(log.returns, 1000 + 1000 * log.undamaged_fraction - (log.lengths - 2))
     assert np.all((log.contained_step >= 1) & (log.contained_step <= log.lengths))
     o = log.outcomes()
     assert o["mean_steps_to_containment"] == pytest.approx(log.contained_step.mean())
-    assert o["forest_saved"] == pytest.approx(log.undamaged.mean())
+    assert o["forest_saved"] == pytest.approx(log.undamaged_fraction.mean())
 
 
 # -- random states: safety, range, determinism, batching ----------------------------------
@@ -247,3 +247,17 @@ def test_cli_bad_input_is_an_argparse_error(argv, message, capsys):
         cli.main(["baseline", "--episodes", "2", *argv])
     assert e.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_bulldozer_targets_the_nearest_fire_that_is_not_enclosed():
+    from baselines.agents.team import _targets
+
+    cell = np.full((10, 10), GRASS, np.int8)
+    cell[1:4, 1:4] = DUG
+    cell[2, 2] = BURNING  # fire 0 at (2, 2), enclosed by a dug ring
+    cell[7, 7] = BURNING  # fire 1 at (7, 7), open
+    origins = np.array([[2, 2], [7, 7]])
+    pos, alive = np.array([[4, 4], [9, 9]]), np.array([True, False])
+    assert _targets(cell, pos, alive, origins, False).tolist() == [1, -1]
+    cell[3, 2] = GRASS  # a gap in the ring: fire 0 is open again, and nearer
+    assert _targets(cell, pos, alive, origins, False).tolist() == [0, -1]

@@ -1,4 +1,4 @@
-"""The vector env with k bulldozers: B fires x k bulldozers as B·k sub-envs, each fire
+"""The vector env with k bulldozers: B grids x k bulldozers as B·k sub-envs, each grid
 equal to a PettingZoo env with ``dead_agents="stay"`` (k = 1 is in tests/test_gym_env.py)."""
 
 from __future__ import annotations
@@ -68,12 +68,13 @@ def test_any_batch_of_any_team_equals_its_pettingzoo_envs(B, k, seed, grid):
 
 
 def test_layout_spaces_and_team_axis():
-    venv = ForestFireVectorEnv(num_envs=4, n_bulldozers=3, grid_size=10)
-    assert (venv.num_envs, venv.num_fires, venv.n_agents) == (12, 4, 3)
+    venv = ForestFireVectorEnv(num_grids=4, n_bulldozers=3, grid_size=10, n_fires=2)
+    assert (venv.num_envs, venv.num_grids, venv.n_agents) == (12, 4, 3)
+    assert venv.num_fires == 4 and venv.core.n_fires == 2  # the old name of num_grids is B
     assert venv.single_observation_space.shape == (4, 10, 10)
     assert venv.observation_space.shape == (12, 4, 10, 10) and venv.action_space.shape == (12,)
     obs, infos = venv.reset(seed=0)
-    team = obs.reshape(venv.num_fires, venv.n_agents, 4, 10, 10)
+    team = obs.reshape(venv.num_grids, venv.n_agents, 4, 10, 10)
     np.testing.assert_array_equal(team[1, 2], venv.core.observe()[1, 2])
     assert infos["_alive"].shape == (12,) and infos["alive"].all()
 
@@ -121,13 +122,30 @@ def test_a_dead_bulldozer_is_inert_with_an_all_ones_mask():
 @pytest.mark.parametrize("call, words", [
     (lambda v: v.step(np.zeros(3, np.int64)), r"actions: expected shape \(4,\)"),
     (lambda v: v.reset(options={"starts": np.zeros((2, 2), np.int64)}), r"\(2, 2, 2\)"),
-    (lambda v: v.reset(options={"starts": np.full((2, 2, 2), 10)}), "fire 0, bulldozer 0"),
+    (lambda v: v.reset(options={"starts": np.full((2, 2, 2), 10)}), "grid 0, bulldozer 0"),
     (lambda v: v.reset(options={"starts": np.full((2, 2, 2), 5)}), "start on the fire"),
-    (lambda v: v.reset(options={"reset_mask": np.ones(4, bool)}), "one per fire"),
-    (lambda v: v.reset(seed=[1, 2, 3, 4]), "one per fire"),
+    (lambda v: v.reset(options={"reset_mask": np.ones(4, bool)}), "one per grid"),
+    (lambda v: v.reset(seed=[1, 2, 3, 4]), "one per grid"),
 ])
 def test_bad_input_is_named(call, words):
     venv = ForestFireVectorEnv(num_envs=2, n_bulldozers=2)
     venv.reset(seed=0)
     with pytest.raises(ValueError, match=words):
         call(venv)
+
+
+def test_b_is_num_grids_or_num_envs_the_name_gym_make_vec_passes():
+    import gymnasium
+
+    assert ForestFireVectorEnv(3, n_bulldozers=2).num_envs == 6
+    assert ForestFireVectorEnv(num_envs=3, n_bulldozers=2).num_grids == 3
+    assert ForestFireVectorEnv(n_bulldozers=2).num_grids == 1
+    venv = gymnasium.make_vec("ffire_marl/ForestFire-v0", num_envs=3, n_bulldozers=2,
+                              vectorization_mode="vector_entry_point")
+    assert (venv.num_grids, venv.num_envs) == (3, 6)
+    with pytest.raises(ValueError, match="not both"):
+        ForestFireVectorEnv(num_grids=3, num_envs=3)
+    with pytest.raises(ValueError, match="num_grids must be an integer >= 1"):
+        ForestFireVectorEnv(0)
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+        ForestFireVectorEnv(num_envs=True)

@@ -34,7 +34,7 @@ class EpisodeLog:
     wall_s: float = 0.0
     total_steps: int = 0   # environment steps (sum of lengths)
     contained_step: np.ndarray | None = None  # int64: the step that paid containment, -1 if none
-    undamaged: np.ndarray | None = None       # float64: undamaged fraction p at the end
+    undamaged_fraction: np.ndarray | None = None  # float64: p at the end (core.undamaged_fraction)
 
     def __len__(self) -> int:
         return len(self.returns)
@@ -62,8 +62,9 @@ class EpisodeLog:
         contained = self.contained_step[self.contained] if self.contained_step is not None else []
         return {
             "mean_steps_to_containment": float(np.mean(contained)) if len(contained) else math.nan,
-            "forest_saved": (float(self.undamaged.mean())
-                             if self.undamaged is not None and len(self.undamaged) else math.nan),
+            "forest_saved": (float(self.undamaged_fraction.mean())
+                             if self.undamaged_fraction is not None and len(self.undamaged_fraction)
+                             else math.nan),
         }
 
     def to_csv(self, path) -> None:
@@ -165,7 +166,7 @@ class _Recorder:
                               died=np.empty(episodes, np.bool_),
                               contained=np.empty(episodes, np.bool_),
                               contained_step=np.empty(episodes, np.int64),
-                              undamaged=np.empty(episodes, np.float64))
+                              undamaged_fraction=np.empty(episodes, np.float64))
         self.running = RunningEpisodes(num_envs)
         self.contained_step = np.full(num_envs, -1, np.int64)
         self.n_done = 0
@@ -186,7 +187,7 @@ class _Recorder:
             log.died[j] = self.running.died[idx]
             log.contained[j] = core.contained[idx]
             log.contained_step[j] = self.contained_step[idx]
-            log.undamaged[j] = core.undamaged_fraction[idx]
+            log.undamaged_fraction[j] = core.undamaged_fraction[idx]
             self.n_done += len(idx)
             self.running.clear(idx)
             self.contained_step[idx] = -1

@@ -47,9 +47,9 @@ import numpy as np
 
 from baselines.agents.rollout import EpisodeLog, Policy, run_episodes
 from ffire_marl.config import FireConfig
-from ffire_marl.core import ACTION_DELTAS, PLANE_BURNING, PLANE_SELF
+from ffire_marl.core import ACTION_DELTAS, EAST, NORTH, PLANE_BURNING, PLANE_SELF, SOUTH, WEST
 
-N, S, E, W = 0, 1, 2, 3
+N, S, E, W = NORTH, SOUTH, EAST, WEST  # the simulator's actions, short for the table below
 MAX_DRAWS = 12
 
 # quadrant index -> the two allowed actions, in the table's order

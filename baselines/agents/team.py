@@ -46,9 +46,8 @@ steps). With (x, y) = (column, row), y growing downward, and moves N, S, E, W:
    along the ring toward the nearer end of its arc (clockwise on ties and when only
    that side is left); one without a part idles: the first of N, S, E, W onto a cell
    that costs no forest (dug, burnt or rock), else the first safe move, else N. A safe
-   move stays on the grid, enters a cell that can be entered and does not burn (as
-   ``core.action_masks()``); a planned move that is not safe is replaced by the idle
-   move. Dead bulldozers get N.
+   move is one the action mask allows (``docs/environment.md``, "Action mask"); a
+   planned move that is not safe is replaced by the idle move. Dead bulldozers get N.
 
 Following a plan, the next step's smallest makespan is one less, and so is the time
 left, so a team keeps its ring and its plan step after step. At k = 1 the rule walks to
@@ -63,37 +62,24 @@ import math
 import numba
 import numpy as np
 
-from baselines.agents.scripted import E, N, S, W
 from ffire_marl.config import FireConfig
 from ffire_marl.core import BLOCKED, BURNING, BURNT, DUG, FireCore, wind_factors
-from ffire_marl.rules import TRAVERSABLE
+from ffire_marl.rules import (EAST, NORTH, SOUTH, TRAVERSABLE, WEST, fire_enclosed,
+                              move_allowed, move_target, search_buffers)
 
+N, S, E, W = NORTH, SOUTH, EAST, WEST  # the simulator's actions
 JIT = dict(cache=True)  # compiled once, then loaded from numba's cache
 
 
-# -- moves ----------------------------------------------------------------------------
-@numba.njit(**JIT)
-def _target(x, y, a):
-    """The cell move ``a`` aims at from (x, y)."""
-    return x + (a == E) - (a == W), y + (a == S) - (a == N)
-
-
-@numba.njit(**JIT)
-def _safe(cell, kind, traversable, x, y):
-    """Whether a bulldozer may step onto (x, y): on the grid, enterable, not burning."""
-    n = cell.shape[0]
-    return (0 <= x < n and 0 <= y < n and traversable[kind[y, x]]
-            and cell[y, x] != BURNING)
-
-
+# -- moves (where a move leads and which are safe: the simulator's own, ffire_marl.rules) --
 @numba.njit(**JIT)
 def _idle_move(cell, kind, traversable, x, y):
     """The first of N, S, E, W onto a safe cell that costs no forest (dug, burnt or rock:
     dug and rock cells never burn), else the first safe move, else N."""
     first_safe = -1
     for a in range(4):
-        tx, ty = _target(x, y, a)
-        if not _safe(cell, kind, traversable, tx, ty):
+        tx, ty = move_target(x, y, a)
+        if not move_allowed(cell, kind, traversable, tx, ty):
             continue
         c = cell[ty, tx]
         if c == DUG or c == BURNT or c == BLOCKED:
@@ -354,42 +340,17 @@ def _team_moves(cell, kind, traversable, pos, members, ox, oy, steps, cross, mov
 
 
 @numba.njit(**JIT)
-def _enclosed(cell, ox, oy, diagonal):
-    """Whether the fire started at (ox, oy) can no longer reach the border: no path of
-    cells neither dug nor non-burnable leads from it to a border cell while one of
-    those cells burns (the containment test, for one fire)."""
-    n = cell.shape[0]
-    seen = np.zeros((n, n), np.bool_)
-    queue = np.empty(n * n, np.int64)
-    queue[0], seen[oy, ox] = oy * n + ox, True
-    head, tail, border, burning = 0, 1, False, False
-    while head < tail:
-        y, x = divmod(queue[head], n)
-        head += 1
-        border |= x == 0 or y == 0 or x == n - 1 or y == n - 1
-        burning |= cell[y, x] == BURNING
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                if (dx == 0) == (dy == 0) and not (diagonal and dx != 0):
-                    continue
-                tx, ty = x + dx, y + dy
-                if 0 <= tx < n and 0 <= ty < n and not seen[ty, tx] and \
-                        cell[ty, tx] != DUG and cell[ty, tx] != BLOCKED:
-                    seen[ty, tx] = True
-                    queue[tail] = ty * n + tx
-                    tail += 1
-    return not (border and burning)
-
-
-@numba.njit(**JIT)
 def _targets(cell, pos, alive, origins, diagonal):
     """Each living bulldozer's fire (index into ``origins``): the nearest not yet
-    enclosed, the first on ties; -1 for the dead, or when every fire is enclosed."""
+    enclosed (the simulator's containment test for that fire alone), the first on ties;
+    -1 for the dead, or when every fire is enclosed."""
     F, K = origins.shape[0], pos.shape[0]
     open_fire = np.ones(F, np.bool_)
     if F > 1:  # with one fire, the caller's "not contained" says it already
+        search, n_dirs = search_buffers(cell.shape[0]), 8 if diagonal else 4
         for f in range(F):
-            open_fire[f] = not _enclosed(cell, origins[f, 0], origins[f, 1], diagonal)
+            open_fire[f] = not fire_enclosed(cell, search, f + 1, n_dirs,
+                                             origins[f, 0], origins[f, 1])
     target = np.full(K, -1, np.int64)
     for k in range(K):
         best = -1
@@ -436,8 +397,10 @@ def _env_actions(cell, kind, pos, alive, origins, steps, settled, rules, out):
                     steps, cross, moves)
         for j in range(len(members)):
             k = members[j]
-            tx, ty = _target(pos[k, 0], pos[k, 1], moves[j])
-            if moves[j] >= 0 and _safe(cell, kind, traversable, tx, ty):
+            if moves[j] < 0:
+                continue
+            tx, ty = move_target(pos[k, 0], pos[k, 1], moves[j])
+            if move_allowed(cell, kind, traversable, tx, ty):
                 out[k] = moves[j]
 
 
