@@ -29,7 +29,8 @@ LAYERS = [
     ("baselines.agents",),
     ("baselines.learning",),
     ("baselines.runs",),
-    ("baselines.experiments",),
+    ("baselines.experiments",),  # what both suites share: the skeleton, statistics, ...
+    ("baselines.experiments.paper", "baselines.experiments.multi"),  # the two suites
     ("baselines.cli",),
     ("baselines",),
 ]
@@ -80,15 +81,14 @@ def graph() -> dict[str, set[str]]:
     return {m: imports_of(p, known) - {m} for m, p in known.items()}
 
 
-def test_every_import_points_down_the_layers():
-    upward = [f"{m} (layer {layer_of(m)}) imports {t} (layer {layer_of(t)})"
-              for m, targets in graph().items() for t in sorted(targets)
-              if layer_of(t) > layer_of(m)]
-    assert upward == []
+def upward_imports(g: dict[str, set[str]]) -> list[str]:
+    """The imports of ``g`` that point up the layers, one sentence each."""
+    return [f"{m} (layer {layer_of(m)}) imports {t} (layer {layer_of(t)})"
+            for m, targets in g.items() for t in sorted(targets) if layer_of(t) > layer_of(m)]
 
 
-def test_there_is_no_import_cycle():
-    g = graph()
+def import_cycles(g: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``g``, each as the path from a module back to it."""
     state: dict[str, int] = {}  # 1 = on the current path, 2 = done
     cycles = []
 
@@ -104,16 +104,47 @@ def test_there_is_no_import_cycle():
     for m in sorted(g):
         if m not in state:
             visit(m, [m])
-    assert cycles == []
+    return cycles
 
 
-def test_the_checks_see_an_upward_import_and_a_cycle():
-    # the checker itself: a hand-made graph with both faults
-    assert layer_of("baselines.cli.train") > layer_of("baselines.runs.workers")
-    assert layer_of("ffire_marl.core") < layer_of("ffire_marl.forest_fire_v0")
-    known = {"ffire_marl.core": ROOT / "ffire_marl" / "core.py",
-             "baselines.agents.scripted": ROOT / "baselines" / "agents" / "scripted.py"}
-    assert imports_of(known["baselines.agents.scripted"], known) == {"ffire_marl.core"}
+def test_every_import_points_down_the_layers():
+    assert upward_imports(graph()) == []
+
+
+def test_there_is_no_import_cycle():
+    assert import_cycles(graph()) == []
+
+
+# a project with both faults: a cycle inside one layer, which no layer rule forbids, and an
+# upward import (in a function body, where the lazy ones are) that closes a second cycle
+FAULTY = {
+    "ffire_marl/__init__.py": "",
+    "ffire_marl/core.py": "",
+    "baselines/__init__.py": "",
+    "baselines/agents/__init__.py": "",
+    "baselines/agents/scripted.py": "from ffire_marl.core import FireCore\n"
+                                    "import baselines.agents.team\n",
+    "baselines/agents/team.py": "from baselines.agents.scripted import E\n",
+    "baselines/runs/__init__.py": "",
+    "baselines/runs/workers.py": "def train():\n    from baselines.cli.train import main\n",
+    "baselines/cli/__init__.py": "",
+    "baselines/cli/train.py": "from baselines.runs import workers\n",
+}
+
+
+def test_the_checks_see_an_upward_import_and_a_cycle(tmp_path, monkeypatch):
+    for name, text in FAULTY.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    monkeypatch.setitem(globals(), "ROOT", tmp_path)  # modules() reads the faulty project
+    g = graph()
+    assert g["baselines.agents.scripted"] == {"ffire_marl.core", "baselines.agents.team"}
+    assert upward_imports(g) == [
+        f"baselines.runs.workers (layer {layer_of('baselines.runs.workers')}) imports "
+        f"baselines.cli.train (layer {layer_of('baselines.cli.train')})"]
+    assert import_cycles(g) == [
+        ["baselines.agents.scripted", "baselines.agents.team", "baselines.agents.scripted"],
+        ["baselines.cli.train", "baselines.runs.workers", "baselines.cli.train"]]
 
 
 def test_importing_the_env_package_imports_no_heavy_dependency():

@@ -7,19 +7,21 @@ import os
 import signal
 import subprocess
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from baselines import cli
-from baselines.experiments.grid import RESULTS, LocalBackend, reproduce
-from baselines.experiments.paper import MEANS as PAPER_MEANS
-from baselines.experiments.protocol import Setting, grid, grid_options, setting_config
-from baselines.experiments.report import NOTES, load_results, write_report
+from baselines.experiments.paper.grid import reproduce
+from baselines.experiments.paper.protocol import Setting, grid, grid_options, setting_config
+from baselines.experiments.paper.published import MEANS as PAPER_MEANS
+from baselines.experiments.paper.report import NOTES, load_results, write_report
 from baselines.experiments.statistics import seed_stats
+from baselines.experiments.suite import RESULTS
 from baselines.experiments.summaries import summarize_episodes
+from baselines.runs.jobs import LocalBackend
+from waiting import descendants, holding, running, wait_for, wait_for_exit
 
 TINY = dict(seeds=2, episodes=12, last=5)
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -82,16 +84,16 @@ def test_rerun_skips_finished_settings_and_refuses_other_options(tiny_grid):
 def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
     # a long grid may end by being killed: grid.json must already hold the invocation's
     # wall time, and a later invocation adds its own entry
-    from baselines.experiments import grid as experiments
+    from baselines.experiments.paper import grid as experiments
 
     root = tmp_path / "grid"
     settings = grid([10], [0], ["q"])
-    monkeypatch.setattr(experiments, "WALL_RECORD_EVERY_S", 0.0)
+    monkeypatch.setattr("baselines.runs.jobs.WALL_RECORD_EVERY_S", 0.0)
     seen = []
     real = experiments._episodes_done
 
     def episodes_done(*args):  # called by the parent's progress loop while a setting runs
-        seen.append(json.loads((root / "grid.json").read_text()).get("wall_s_sessions"))
+        seen.append(json.loads((root / "grid.json").read_text()).get("wall_s_invocations"))
         raise KeyboardInterrupt  # the invocation is stopped
 
     monkeypatch.setattr(experiments, "_episodes_done", episodes_done)
@@ -99,24 +101,26 @@ def test_wall_time_is_recorded_while_the_grid_runs(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         reproduce(root, settings, backend="local", jobs=1, progress=False, **protocol)
     assert len(seen) == 1 and len(seen[0]) == 1 and seen[0][0] >= 2.0  # written while running
-    first = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
+    first = json.loads((root / "grid.json").read_text())["wall_s_invocations"]
     assert len(first) == 1 and first[0] >= seen[0][0]
     monkeypatch.setattr(experiments, "_episodes_done", real)
     reproduce(root, settings, backend="local", jobs=1, progress=False, **protocol)
-    sessions = json.loads((root / "grid.json").read_text())["wall_s_sessions"]
+    sessions = json.loads((root / "grid.json").read_text())["wall_s_invocations"]
     assert len(sessions) == 2 and sessions[0] == first[0] and sessions[1] > 0
 
 
 def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
     # the parent alone is interrupted: it must not wait for the setting to finish
-    from baselines.experiments import grid as experiments
+    from baselines.experiments.paper import grid as experiments
 
     root = tmp_path / "grid"
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
     real = experiments._episodes_done
+    writing = set()  # the processes writing the setting when the grid is interrupted
 
     def episodes_done(*args):  # the parent's progress loop, while the setting runs
         if csv.exists() and csv.stat().st_size > 2000:
+            writing.update(holding(csv.parent))
             raise KeyboardInterrupt
         return real(*args)
 
@@ -124,22 +128,15 @@ def test_an_interrupted_grid_stops_its_running_setting(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         reproduce(root, grid([10], [0], ["q"]), backend="local", jobs=1, progress=False,
                   seeds=2, episodes=3000, last=5)
-    size = csv.stat().st_size
-    time.sleep(2.0)  # a setting left running would still be writing rows
-    assert csv.stat().st_size == size
+    assert writing, "no process was seen writing the setting"
+    # a setting left running would still be writing rows
+    wait_for(lambda: not running(writing) and not holding(root), 10, "the stopped setting to exit")
     assert not (root / RESULTS / "N10_d0_q.json").exists()
     _assert_checkpointed_where_it_stopped(csv.parent)
 
 
 def _wait_for_rows(csv: Path, size: int = 2000) -> None:
-    _wait_for(lambda: csv.exists() and csv.stat().st_size >= size)
-
-
-def _wait_for(condition, timeout: float = 60.0) -> None:
-    t0 = time.time()
-    while not condition() and time.time() - t0 < timeout:
-        time.sleep(0.05)
-    assert condition()
+    wait_for(lambda: csv.exists() and csv.stat().st_size >= size, 60, f"{size} bytes of {csv.name}")
 
 
 def _assert_checkpointed_where_it_stopped(run_dir):
@@ -162,21 +159,23 @@ def test_a_stopped_grid_checkpoints_its_setting_and_starts_no_other(tmp_path, st
     proc = start_cli("reproduce", "--out", root, "--grid-sizes", "10", "--demos", "0",
                      "--algos", "q", "sarsa", "--seeds", "2", "--episodes", "3000",
                      "--jobs", "1", "--no-progress", own_group=True, stderr=subprocess.PIPE)
-    _wait_for_rows(csv)
-    if sig == signal.SIGINT:
-        os.killpg(proc.pid, sig)
-    else:
-        proc.send_signal(sig)
     try:
-        _, err = proc.communicate(timeout=60)
+        _wait_for_rows(csv)
+        started = descendants(proc.pid)
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        started |= wait_for_exit(proc, 60, "the stopped grid to exit")
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    _, err = proc.communicate()
     assert proc.returncode == 130 and "interrupted" in err.decode()
+    # a setting left running, or started after the stop, would still be writing
+    wait_for(lambda: not running(started) and not holding(root), 10,
+             "every process of the stopped grid to exit")
     assert not (root / "settings" / "N10_d0_sarsa").exists()
-    size = csv.stat().st_size
-    time.sleep(2.0)
-    assert csv.stat().st_size == size
     _assert_checkpointed_where_it_stopped(csv.parent)
 
 
@@ -193,8 +192,7 @@ def _backend_job(kind: str, marker: str):
 
     with stop_requests() as stop:
         Path(marker).write_text("running")
-        while not stop:
-            time.sleep(0.01)
+        wait_for(lambda: stop, 60, "a stop request")
     Path(marker).write_text("stopped")
     raise KeyboardInterrupt("checkpoint written")
 
@@ -215,7 +213,7 @@ def test_a_grid_stopped_at_its_tail_stops_its_setting_and_exits(tmp_path):
     while not done:
         done += runner.wait(timeout=1.0)
     assert done == [("quick", {"kind": "quick"})] and list(runner.running.values()) == ["long"]
-    _wait_for(marker.exists)
+    wait_for(marker.exists, 60, "the long setting to start")
 
     def stop_and_close():
         runner.stop()
@@ -243,13 +241,17 @@ def test_settings_die_with_a_killed_grid(tmp_path, start_cli):
     csv = root / "settings" / "N10_d0_q" / "episodes.csv"
     proc = start_cli("reproduce", "--out", root, "--grid-sizes", "10", "--demos", "0",
                      "--algos", "q", "--seeds", "2", "--episodes", "3000", "--no-progress")
-    _wait_for_rows(csv)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    time.sleep(1.0)
-    size = csv.stat().st_size
-    time.sleep(2.0)  # an orphaned trainer would still be writing rows
-    assert csv.stat().st_size == size and size >= 2000
+    try:
+        _wait_for_rows(csv)
+        started = descendants(proc.pid)
+        assert holding(csv.parent) & started, "no process of the grid is seen writing"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    # an orphaned trainer would still be writing rows
+    wait_for(lambda: not running(started) and not holding(root), 10,
+             "the settings to die with the killed grid")
+    assert csv.stat().st_size >= 2000
 
 
 def test_killed_setting_resumes_to_the_same_result(tiny_grid, tmp_path):
@@ -420,7 +422,7 @@ def test_the_report_calls_the_grid_whole_only_under_the_papers_protocol(tmp_path
 
 
 def test_curve_summary_finds_the_peak_and_the_fall():
-    from baselines.experiments.report import curve_summary
+    from baselines.experiments.paper.report import curve_summary
 
     r = dict(kind="learner", curve_block=10, final_mean=[100.0, -50.0],
              curve=[[0.0, 300.0, 100.0], [0.0, 100.0, -50.0]])

@@ -1,11 +1,11 @@
 """Training loop, CLI, determinism, kill + resume, bad input, evaluate."""
 
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +17,7 @@ from baselines.learning.config import LearnerConfig
 from baselines.runs.folder import CHECKPOINT, PART, worker_dir
 from baselines.learning.trainer import Stream, Trainer, stream_seed
 from reference import replay_contents, whole_stack
+from waiting import descendants, holding, running, wait_for, wait_for_exit
 from ffire_marl.config import FireConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -145,23 +146,44 @@ def test_same_seeds_same_csv(tmp_path):
     assert cfg["fire_config"] == FIRE.to_dict() and cfg["learner"]["head"] == "dueling"
 
 
+def _past_the_first_checkpoint(run: Path, w: int) -> bool:
+    """Whether ``run``'s episodes.csv holds a row of worker ``w`` that the worker's
+    checkpoint does not (resuming must cut it back)."""
+    ckpt = worker_dir(run, w) / CHECKPOINT
+    if not ckpt.exists():
+        return False
+    state = _checkpointed(ckpt, ckpt.stat().st_mtime_ns)
+    seeds = {str(s) for s in state["seeds"]}
+    rows = (run / "episodes.csv").read_text().splitlines()[1:]
+    return sum(row.split(",")[0] in seeds for row in rows) > sum(state["episodes_done"])
+
+
+@functools.lru_cache(maxsize=4)
+def _checkpointed(ckpt: Path, mtime_ns: int) -> dict:
+    """The trainer's state in ``ckpt`` as of ``mtime_ns`` (read once per version)."""
+    from baselines.runs.checkpoint import load_checkpoint
+
+    return load_checkpoint(ckpt)["trainer"]
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_resume_after_sigkill_is_identical(tmp_path, workers, start_cli):
     args = ["--algo", "q", "--demos", "2", "--seeds", "2", "--episodes", "60",
             "--checkpoint-every", "5", "--workers", str(workers), "--no-progress"]
     full, killed = tmp_path / "full", tmp_path / "killed"
     proc = start_cli("train", *args, "--out", killed)
-    ckpt = worker_dir(killed, workers - 1) / CHECKPOINT
-    t0 = time.time()
-    while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 60:
-        time.sleep(0.01)
-    time.sleep(0.2)  # a little past the first checkpoint
-    assert proc.poll() is None, "run finished before it could be killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    try:  # killed a little past the last worker's first checkpoint: rows to cut back
+        wait_for(lambda: _past_the_first_checkpoint(killed, workers - 1) or proc.poll() is not None,
+                 60, "rows past the first checkpoint")
+        assert proc.poll() is None, "run finished before it could be killed"
+        workers_started = descendants(proc.pid)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
     n_killed = len((killed / "episodes.csv").read_text().splitlines())
     assert n_killed < 1 + 2 * 60
-    time.sleep(0.2)  # workers die with their parent (PR_SET_PDEATHSIG)
+    wait_for(lambda: not running(workers_started) and not holding(killed), 10,
+             "the workers to die with their parent (PR_SET_PDEATHSIG)")
     _cli("train", "--resume", killed, "--no-progress")
     _cli("train", *args, "--out", full)
     assert (killed / "episodes.csv").read_bytes() == (full / "episodes.csv").read_bytes()
@@ -182,21 +204,23 @@ def test_a_signalled_run_checkpoints_where_it_stopped_and_resumes_identically(
     full, stopped = tmp_path / "full", tmp_path / "stopped"
     proc = start_cli("train", *args, "--out", stopped, own_group=True, stderr=subprocess.PIPE)
     csv = stopped / "episodes.csv"
-    t0 = time.time()
-    while (not csv.exists() or len(csv.read_text().splitlines()) < 11) and \
-            proc.poll() is None and time.time() - t0 < 60:
-        time.sleep(0.01)
-    assert proc.poll() is None, "run finished before it could be stopped"
-    if sig == signal.SIGINT:
-        os.killpg(proc.pid, sig)  # Ctrl-C: every process of the group
-    else:
-        proc.send_signal(sig)  # the parent alone: it must stop its workers
     try:
-        _, err = proc.communicate(timeout=60)
+        wait_for(lambda: (csv.exists() and len(csv.read_text().splitlines()) >= 11) or
+                 proc.poll() is not None, 60, "ten rows of the run")
+        assert proc.poll() is None, "run finished before it could be stopped"
+        started = descendants(proc.pid)
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, sig)  # Ctrl-C: every process of the group
+        else:
+            proc.send_signal(sig)  # the parent alone: it must stop its workers
+        started |= wait_for_exit(proc, 60, "the stopped run to exit")
     finally:  # a run that did not stop must not outlive the test
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    _, err = proc.communicate()
     assert proc.returncode == 130 and "--resume" in err.decode()
+    wait_for(lambda: not running(started) and not holding(stopped), 10,
+             "every process of the stopped run to exit")
     from baselines.runs.checkpoint import load_checkpoint
 
     for w in range(workers):
