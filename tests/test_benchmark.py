@@ -13,11 +13,13 @@ import pytest
 from baselines.agents.rollout import EpisodeLog, run_episodes
 from baselines.agents.team import TeamPolicy
 from baselines.cli import main as cli
-from baselines.experiments import multi_figures
-from baselines.experiments.benchmark import RESULTS, SETTINGS, benchmark, eval_seed
-from baselines.experiments.cell_results import greedy_summary, training_summary
-from baselines.experiments.multi import LEARNERS, Cell, Protocol, cells, fire_config
-from baselines.experiments.multi_report import REPORT, cost, load_cells, write_multi_report
+from baselines.experiments.multi import figures as multi_figures
+from baselines.experiments.multi.benchmark import benchmark, eval_seed
+from baselines.experiments.multi.cells import LEARNERS, Cell, Protocol, cell_fire_config, cells
+from baselines.experiments.multi.report import REPORT, cost, write_multi_report
+from baselines.experiments.multi.results import greedy_summary, training_summary
+from baselines.experiments.plotting import pyplot
+from baselines.experiments.suite import RESULTS, WORK_DIR
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 TINY = Protocol(seeds=2, episodes=12, demos=4, frames=400, eval_episodes=6)
@@ -41,13 +43,13 @@ def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
 
 
 def test_a_cells_rules():
-    team = fire_config(Cell("wildland-wind", 14, 2, "team"))
-    ds = fire_config(Cell("wildland-wind", 14, 2, "ds"))
+    team = cell_fire_config(Cell("wildland-wind", 14, 2, "team"))
+    ds = cell_fire_config(Cell("wildland-wind", 14, 2, "ds"))
     assert team.max_cycles == 392 and team.wind_speed == 3.0 and team.terrain == "wildland"
     assert team.observation_planes == ("non_burnable",)
     assert ds.observation_planes == ("non_burnable", "agent_id")  # shared nets tell them apart
-    assert fire_config(Cell("paper", 14, 1, "ds")).observation_planes == ()
-    assert fire_config(Cell("paper", 14, 2, "ds"), {"max_cycles": 50}).max_cycles == 50
+    assert cell_fire_config(Cell("paper", 14, 1, "ds")).observation_planes == ()
+    assert cell_fire_config(Cell("paper", 14, 2, "ds"), {"max_cycles": 50}).max_cycles == 50
 
 
 def test_unknown_learner_or_scenario_is_named():
@@ -66,10 +68,11 @@ def test_training_summary_by_hand():
 def test_greedy_summary_reads_the_outcomes():
     log = EpisodeLog(returns=np.array([10.0, 20.0]), lengths=np.array([5, 7]),
                      died=np.array([False, True]), contained=np.array([True, False]),
-                     contained_step=np.array([4, -1]), undamaged=np.array([0.5, 0.25]))
+                     contained_step=np.array([4, -1]),
+                     undamaged_fraction=np.array([0.5, 0.25]))
     g = greedy_summary(log)
     assert (g["eval_return"], g["containment_rate"], g["death_rate"]) == (15.0, 0.5, 0.5)
-    assert g["steps_to_containment"] == 4.0 and g["forest_saved"] == 0.375
+    assert g["steps_to_containment"] == 4.0 and g["undamaged_fraction"] == 0.375
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +88,7 @@ def test_a_benchmark_writes_every_cell_and_its_gif(tiny_benchmark):
     assert [r["name"] for r in results] == [c.name for c in todo]
     for r in results:
         assert len(r["final_mean"]) == len(r["eval_return"]) == TINY.seeds
-        assert (root / SETTINGS / r["name"] / "best.gif").stat().st_size > 0
+        assert (root / WORK_DIR / r["name"] / "best.gif").stat().st_size > 0
     ds = next(r for r in results if r["learner"] == "ds")
     assert ds["episodes"] == [TINY.episodes] * TINY.seeds
 
@@ -93,7 +96,7 @@ def test_a_benchmark_writes_every_cell_and_its_gif(tiny_benchmark):
 def test_a_heuristic_cell_is_its_policy_on_the_eval_seeds(tiny_benchmark):
     _, _, results = tiny_benchmark
     team = next(r for r in results if r["learner"] == "team")
-    fire = fire_config(Cell("wildland-wind", 14, 2, "team"))
+    fire = cell_fire_config(Cell("wildland-wind", 14, 2, "team"))
     log = run_episodes(TeamPolicy(fire), fire, TINY.eval_episodes, seed=eval_seed(1))
     assert team["eval_return"][1] == pytest.approx(log.summary()["mean_return"])
     assert team["final_mean"] == team["eval_return"]
@@ -119,11 +122,11 @@ def test_a_cell_without_its_result_is_rebuilt_from_its_run_to_the_same_result(ti
                                                                                 tmp_path):
     root, todo, results = tiny_benchmark
     ds = next(c for c in todo if c.learner == "ds")
-    shutil.copytree(root / SETTINGS / ds.name, tmp_path / SETTINGS / ds.name)
-    (tmp_path / SETTINGS / ds.name / "episodes.csv").unlink()  # rebuilt from the workers' parts
+    shutil.copytree(root / WORK_DIR / ds.name, tmp_path / WORK_DIR / ds.name)
+    (tmp_path / WORK_DIR / ds.name / "episodes.csv").unlink()  # rebuilt from the workers' parts
     again = benchmark(tmp_path, [ds], TINY, progress=False)[0]
     want = next(r for r in results if r["name"] == ds.name)
-    for key in ("final_mean", "curve_return", "eval_return", "forest_saved"):
+    for key in ("final_mean", "curve_return", "eval_return", "undamaged_fraction"):
         assert again[key] == want[key]
 
 
@@ -153,15 +156,15 @@ def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
             assert (tmp_path / part.split(")")[0]).exists()
 
 
-def test_the_readme_shows_the_reports_headline_and_cell_count():
-    """The README's tables are pasted from the page: they must not drift from it."""
+def test_the_readme_links_the_report_and_copies_none_of_its_rows():
+    """Pasted tables drifted from the page: the README links it instead (tests/test_docs.py
+    checks its links and that it types no figure by hand)."""
     page = (DOCS / REPORT).read_text()
     headline = page.split("## Headline\n", 1)[1].split("\n## ", 1)[0].strip()
     readme = (DOCS.parent / "README.md").read_text()
-    assert headline.count("| team heuristic |") == 2 and headline in readme
-    ran, total = len(load_cells(DOCS / "results" / "multi")[0]), len(cells())
-    assert (f"All {total} cells have run" if ran == total
-            else f"So far {ran} of the {total} cells have run") in readme
+    rows = [row for row in headline.splitlines() if row.startswith("| team heuristic |")]
+    assert len(rows) == 2 and not any(row in readme for row in rows)
+    assert f"(docs/{REPORT})" in readme
 
 
 def test_return_against_k_names_every_learner_when_the_last_panel_has_only_heuristics(
@@ -173,7 +176,7 @@ def test_return_against_k_names_every_learner_when_the_last_panel_has_only_heuri
                for n, name in ((14, "team"), (14, "ds"), (32, "team"))]
     multi_figures.return_vs_k(results, "paper", tmp_path / "k.png")
     legends = [ax.get_legend() for ax in figs[0].axes if ax.get_legend()]
-    multi_figures._pyplot().close(figs[0])
+    pyplot().close(figs[0])
     assert [[t.get_text() for t in lg.get_texts()] for lg in legends] == [
         ["team heuristic", "shared Dueling-SARSA"]]
 

@@ -12,8 +12,8 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from baselines.agents.rollout import run_episodes  # noqa: E402
-from baselines.experiments.benchmarl_cell import EpisodeRecorder, train_seed  # noqa: E402
-from baselines.experiments.multi import Cell, fire_config  # noqa: E402
+from baselines.experiments.multi.benchmarl_cell import EpisodeRecorder, train_seed  # noqa: E402
+from baselines.experiments.multi.cells import Cell, cell_fire_config  # noqa: E402
 from ffire_marl.integrations.benchmarl import GROUP  # noqa: E402
 
 pytestmark = [pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested"),
@@ -47,7 +47,7 @@ def test_recorder_counts_the_team_return_over_bulldozers_alive_at_each_step():
 
 @pytest.mark.parametrize("algorithm", ["mappo", "qmix"])
 def test_a_trained_policy_plays_masked_through_our_runner(algorithm, tmp_path):
-    fire = fire_config(Cell("wildland-wind", 10, 2, algorithm))
+    fire = cell_fire_config(Cell("wildland-wind", 10, 2, algorithm))
     rows, policy = train_seed(fire, algorithm, 3, 2000, tmp_path)
     assert rows and all(length >= 1 for _, length, _, _ in rows)
     log = run_episodes(policy, fire, 8, num_envs=4, seed=1)

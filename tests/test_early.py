@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from baselines import cli
-from baselines.experiments.early import (compare, curve_window_means, demos_of_memories,
+from baselines.experiments.paper.early import (compare, curve_window_means, demos_of_memories,
                                          read_authors_logs, window_means)
 
 

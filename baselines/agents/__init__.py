@@ -1,2 +1,3 @@
-"""Policies and what they produce: the clockwise scripted agent, the greedy policy of a
-Q-function, batched episodes with their statistics, and demonstration files."""
+"""Policies and what they produce: the clockwise scripted agent and the team heuristic
+(chosen by name in :mod:`.heuristics`), the greedy policy of a Q-function, batched
+episodes with their statistics, and demonstration files."""

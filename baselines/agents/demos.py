@@ -44,15 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.agents.scripted import ClockwisePolicy
-from baselines.agents.team import TeamPolicy
+from baselines.agents.heuristics import HEURISTICS, make_heuristic
 from baselines.formats import check_header
 from ffire_marl.config import FireConfig
 from ffire_marl.core import FireCore
 
 FORMAT = "ffire_marl.demos"
 FORMAT_VERSION = 1
-POLICIES = ("clockwise", "team")
 _ARRAYS = ("obs", "actions", "rewards", "next_obs", "next_actions", "dones", "episode_lengths")
 _TEAM_ARRAYS = ("agents", "episode_steps")
 """Arrays added with team demonstrations: optional in a file, derived for k = 1."""
@@ -73,7 +71,7 @@ class Transitions:
     agents: np.ndarray | None = None         # int64 (T,): the bulldozer of each transition
     episode_steps: np.ndarray | None = None  # int64 (n,): env steps per episode
     policy: str = "clockwise"
-    """The demonstrator (:data:`POLICIES`)."""
+    """The demonstrator (a :data:`~baselines.agents.heuristics.HEURISTICS` name)."""
     keep_deaths: bool = False
     """Whether episodes with a death were kept (else none holds one)."""
     stats: "DemoStats | None" = field(default=None, repr=False, compare=False)
@@ -135,8 +133,8 @@ def generate_demos(config: FireConfig, n_episodes: int, *, seed: int = 0, num_en
     succeed a ``RuntimeError`` says so.
     """
     policy = default_policy(config) if policy is None else policy
-    if policy not in POLICIES:
-        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+    if policy not in HEURISTICS:
+        raise ValueError(f"policy must be one of {tuple(HEURISTICS)}, got {policy!r}")
     n_episodes, max_attempts = _check_counts(n_episodes, max_attempts)
     t0 = time.perf_counter()
     collector = _Collector(config, int(min(num_envs, max_attempts)), seed, n_episodes,
@@ -190,7 +188,7 @@ class _Demonstrator:
 
     def __init__(self, policy: str, config: FireConfig, seed: int):
         self.name = policy
-        self.policy = ClockwisePolicy(config, seed) if policy == "clockwise" else TeamPolicy(config)
+        self.policy = make_heuristic(policy, config, seed)
 
     def act(self, obs: np.ndarray, core: FireCore) -> np.ndarray:
         return self.policy(obs, core)
@@ -405,7 +403,7 @@ def _consistent(tr: Transitions, meta: dict, config: FireConfig) -> bool:
         tr.obs.shape == (T, config.n_planes, n, n) and tr.next_obs.shape == tr.obs.shape
         and all(len(getattr(tr, k)) == T for k in ("rewards", "next_actions", "dones", "agents"))
         and int(lengths.sum()) == T and meta.get("transitions") == T
-        and meta.get("n_bulldozers", K) == K and tr.policy in POLICIES
+        and meta.get("n_bulldozers", K) == K and tr.policy in HEURISTICS
         and steps.shape == lengths.shape and np.all(steps >= 1)
         and np.all(steps <= lengths) and np.all(lengths <= K * steps)
         and (T == 0 or (tr.agents.min() >= 0 and tr.agents.max() < K)))

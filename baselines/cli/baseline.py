@@ -17,19 +17,15 @@ import argparse
 import json
 import sys
 
+from baselines.agents.heuristics import HEURISTICS, make_heuristic
 from baselines.agents.scripted import run_baseline
-from baselines.agents.team import TeamPolicy
 from baselines.cli.options import (add_config_arguments, config_from_args, format_summary,
                                    json_safe, positive_int)
 
-POLICIES = ("clockwise", "team")
-TITLES = {"clockwise": "clockwise baseline", "team": "team heuristic"}
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", choices=POLICIES, default="clockwise",
-                        help="'clockwise': the paper's agent, each bulldozer on its own "
-                             "(default); 'team': the bulldozers share one ring around the fire")
+    parser.add_argument("--policy", choices=tuple(HEURISTICS), default="clockwise",
+                        help="; ".join(f"'{h.name}': {h.about}" for h in HEURISTICS.values())
+                        + " (default 'clockwise')")
     parser.add_argument("--episodes", type=positive_int, default=10000,
                         help="episodes to run (default 10000)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -52,11 +48,11 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"ffire baseline: error: {e}", file=sys.stderr)
         return 2
-    policy = TeamPolicy(config) if args.policy == "team" else None
+    policy = make_heuristic(args.policy, config, args.seed)
     log = run_baseline(config, args.episodes, seed=args.seed, num_envs=args.num_envs,
                        progress=not args.no_progress, policy=policy)
     s = log.summary()
-    extra = log.outcomes() if args.extra_stats else {}
+    extra = _outcomes(log) if args.extra_stats else {}
     if args.out:
         log.to_csv(args.out)
     if args.json:
@@ -68,7 +64,7 @@ def main(args: argparse.Namespace) -> int:
             out["out"] = str(args.out)
         print(json.dumps(out))
     else:
-        print(format_summary(s, config, TITLES[args.policy]))
+        print(format_summary(s, config, HEURISTICS[args.policy].title))
         if extra:
             print(format_extra(extra))
         if args.out:
@@ -77,8 +73,15 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _outcomes(log) -> dict:
+    """:meth:`EpisodeLog.outcomes`, the mean undamaged fraction also under the env's name
+    for it, ``undamaged_fraction`` (``forest_saved``: its name before, kept)."""
+    out = log.outcomes()
+    return dict(out, undamaged_fraction=out["forest_saved"])
+
+
 def format_extra(extra: dict) -> str:
     """The printed lines of :meth:`EpisodeLog.outcomes`."""
     return (f"  contained after  {extra['mean_steps_to_containment']:9.1f} steps "
             f"(mean over contained episodes)\n"
-            f"  forest saved     {extra['forest_saved']:9.2%}")
+            f"  forest saved     {extra['undamaged_fraction']:9.2%}")

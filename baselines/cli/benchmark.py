@@ -1,6 +1,6 @@
 """``ffire benchmark``: the multi-bulldozer benchmark, resumable
-(:mod:`baselines.experiments.benchmark`; the cells and the protocol are in
-:mod:`baselines.experiments.multi`, the results in ``docs/multi_bulldozer.md``).
+(:mod:`baselines.experiments.multi.benchmark`; the cells and the protocol are in
+:mod:`baselines.experiments.multi.cells`, the results in ``docs/multi_bulldozer.md``).
 
 By default every cell of the benchmark with its protocol (5 seeds; value learners 1000
 episodes after 1000 team demonstrations; BenchMARL learners 50,000 frames). Options
@@ -19,16 +19,17 @@ from pathlib import Path
 import numpy as np
 
 from baselines.cli.options import int_at_least, positive_int
-from baselines.experiments.grid import RESULTS
-from baselines.experiments.multi import BULLDOZERS, GRID_SIZES, LEARNERS, SCENARIOS, Protocol, cells
-from baselines.experiments.protocol import grid_options
+from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, BULLDOZERS, GRID_SIZES,
+                                               LEARNERS, Protocol, cells)
+from baselines.experiments.suite import RESULTS, suite_options
 
 DEFAULT = Protocol()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="folder of the benchmark run")
-    parser.add_argument("--scenarios", nargs="+", choices=tuple(SCENARIOS), default=list(SCENARIOS))
+    parser.add_argument("--scenarios", nargs="+", choices=tuple(BENCHMARK_SCENARIOS),
+                        default=list(BENCHMARK_SCENARIOS))
     parser.add_argument("--grid-sizes", type=positive_int, nargs="+", default=list(GRID_SIZES),
                         help="N (default 14 20 32; each learner runs on its own N among them)")
     parser.add_argument("--bulldozers", type=positive_int, nargs="+", default=list(BULLDOZERS),
@@ -62,9 +63,9 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError("no cell has these scenarios, grid sizes, bulldozers and learners")
         protocol = Protocol(seeds=args.seeds, episodes=args.episodes, demos=args.demos,
                             frames=args.frames, eval_episodes=args.eval_episodes)
-        options = grid_options(args.assignments, preset="paper")
+        options = suite_options(args.assignments, preset="paper", suite="benchmark")
         jobs = args.jobs or max(1, (os.cpu_count() or 1) // args.workers)
-        from baselines.experiments.benchmark import benchmark
+        from baselines.experiments.multi.benchmark import benchmark
 
         results = benchmark(Path(args.out), todo, protocol, options=options, backend=args.backend,
                             jobs=jobs, workers=args.workers, ray_address=args.ray_address,

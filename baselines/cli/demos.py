@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from baselines.agents.demos import POLICIES, default_policy, generate_demos, save_demos
+from baselines.agents.demos import default_policy, generate_demos, save_demos
+from baselines.agents.heuristics import HEURISTICS
 from baselines.cli.options import add_config_arguments, config_from_args, positive_int
 
 
@@ -24,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="environments run in parallel (default 256)")
     parser.add_argument("--max-attempts", type=positive_int, default=None,
                         help="episodes to try at most (default 50 * count + 1000)")
-    parser.add_argument("--policy", choices=POLICIES, default=None,
+    parser.add_argument("--policy", choices=tuple(HEURISTICS), default=None,
                         help="the demonstrator: 'clockwise' (default for one bulldozer) or "
                              "'team' (the team heuristic, default for k > 1)")
     parser.add_argument("--keep-deaths", action="store_true",

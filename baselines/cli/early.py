@@ -1,5 +1,5 @@
 """``ffire early``: our early learning beside the authors' logged runs
-(:mod:`baselines.experiments.early`).
+(:mod:`baselines.experiments.paper.early`).
 
 For each learner of one (grid size, demonstrations) cell: the mean over runs of each
 run's mean return in every window of episodes, ours and the authors', and the two-sided
@@ -17,9 +17,9 @@ import sys
 from pathlib import Path
 
 from baselines.cli.options import int_at_least, positive_int
-from baselines.experiments.early import (compare, curve_window_means, read_authors_logs,
+from baselines.experiments.paper.early import (compare, curve_window_means, read_authors_logs,
                                          window_means)
-from baselines.experiments.figures import read_returns
+from baselines.experiments.summaries import read_returns
 from baselines.learning.config import ALGOS
 
 

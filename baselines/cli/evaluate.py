@@ -17,7 +17,8 @@ import torch
 
 from baselines.cli.options import format_summary, json_safe, positive_int
 from baselines.experiments.evaluate import TrainedRuns, evaluate_runs, record_gif
-from baselines.runs.folder import TrainError
+from baselines.runs.config import DemoSource
+from baselines.runs.folder import RunError
 from baselines.runs.policy_file import save_policy
 
 
@@ -42,7 +43,7 @@ def main(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     try:
         runs = TrainedRuns(args.run_dir)
-    except TrainError as e:
+    except RunError as e:
         print(f"ffire evaluate: error: {e}", file=sys.stderr)
         return 2
     if (args.gif or args.save_policy) and args.gif_run is not None and args.gif_run not in runs.seeds:
@@ -71,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
                               seed=args.seed, runs=[json_safe(x) for x in per_run],
                               over_runs=json_safe(over), gif=gif_info, config=runs.fire.to_dict())))
         return 0
-    print(f"greedy policies of {args.run_dir} ({cfg['algo']}, {cfg['demos'].get('episodes', 0)} "
+    print(f"greedy policies of {args.run_dir} ({cfg['algo']}, {DemoSource.from_dict(cfg.get('demos')).episodes} "
           f"demos, {cfg['episodes']} training episodes per run)")
     for x in per_run:
         text = format_summary(x, runs.fire, what="greedy policy").splitlines()

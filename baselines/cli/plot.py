@@ -6,8 +6,9 @@ from __future__ import annotations
 import argparse
 
 from baselines.cli.options import positive_int
-from baselines.experiments.figures import plot_learning_curve, read_returns
+from baselines.experiments.paper.figures import plot_learning_curve
 from baselines.experiments.statistics import seed_stats
+from baselines.experiments.summaries import read_returns
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,7 +1,7 @@
 """``ffire report DIR``: Tables II–VII and Fig. 4 of a reproduce folder beside the
-paper's (:mod:`baselines.experiments.report`); with ``--suite multi``, the
+paper's (:mod:`baselines.experiments.paper.report`); with ``--suite multi``, the
 multi-bulldozer benchmark's report of a benchmark folder
-(:mod:`baselines.experiments.multi_report`)."""
+(:mod:`baselines.experiments.multi.report`)."""
 
 from __future__ import annotations
 
@@ -23,9 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if args.suite == "multi":
-        from baselines.experiments.multi_report import write_multi_report as write
+        from baselines.experiments.multi.report import write_multi_report as write
     else:
-        from baselines.experiments.report import write_report as write
+        from baselines.experiments.paper.report import write_report as write
     try:
         out = write(Path(args.dir), Path(args.docs))
     except ValueError as e:

@@ -1,5 +1,5 @@
 """``ffire reproduce``: the paper's experiment grid, resumable
-(:mod:`baselines.experiments.grid`).
+(:mod:`baselines.experiments.paper.grid`).
 
 The grid defaults to the paper's protocol: 4 algorithms x {0, 100, 1000} demonstrations
 x {10, 14}, 10 seeds x 10,000 episodes, plus the scripted baseline on each grid size,
@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from baselines.cli.options import int_at_least, positive_int
-from baselines.experiments.grid import RESULTS, reproduce
-from baselines.experiments.protocol import DEFAULT_PRESET, grid, grid_options
+from baselines.experiments.paper.grid import reproduce
+from baselines.experiments.paper.protocol import DEFAULT_PRESET, grid, grid_options
+from baselines.experiments.suite import RESULTS
 from baselines.learning.config import ALGOS
 from ffire_marl.config import PRESETS
 

@@ -17,18 +17,18 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from baselines.agents.heuristics import HEURISTICS, make_heuristic
 from baselines.agents.scripted import ClockwiseAgent
-from baselines.agents.team import TeamPolicy
 from baselines.cli.options import positive_int
 from baselines.experiments.evaluate import TrainedRuns
-from baselines.runs.folder import TrainError
+from baselines.runs.folder import RunError
 from baselines.runs.policy_file import load_policy
 from ffire_marl import forest_fire_v0
 from ffire_marl.config import SCENARIOS
 from ffire_marl.render import ansi, save_gif
 
 SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "data" / "dueling_sarsa_10x10_d1000.pt"
-POLICIES = ["clockwise", "team", "random", "trained"]
+SHOWN_POLICIES = [*HEURISTICS, "random", "trained"]  # the heuristics, random moves, a network
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="N (grid is N x N; default 10)")
     parser.add_argument("--n-bulldozers", type=positive_int, default=None,
                         help="k bulldozers (default 1)")
-    parser.add_argument("--policy", choices=POLICIES, default=None,
+    parser.add_argument("--policy", choices=SHOWN_POLICIES, default=None,
                         help="scripted clockwise agent (default), the team heuristic, uniformly "
                              "random valid moves, or the shipped trained network")
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
@@ -73,14 +73,14 @@ def make_env(args: argparse.Namespace):
                                           render_mode="rgb_array")
         return env, None
     if args.policy not in (None, "trained"):
-        raise TrainError(f"--checkpoint plays the trained network; --policy {args.policy} too")
+        raise RunError(f"--checkpoint plays the trained network; --policy {args.policy} too")
     if args.scenario is not None:
-        raise TrainError("--scenario: a trained network plays under its own rules")
+        raise RunError("--scenario: a trained network plays under its own rules")
     greedy, fire = trained(path)
     for flag, given, own in (("--grid-size", args.grid_size, fire.grid_size),
                              ("--n-bulldozers", args.n_bulldozers, fire.n_bulldozers)):
         if given is not None and given != own:
-            raise TrainError(f"{flag} {given}: the network was trained with {own}")
+            raise RunError(f"{flag} {given}: the network was trained with {own}")
     return forest_fire_v0.parallel_env(config=fire, render_mode="rgb_array"), greedy
 
 
@@ -103,13 +103,13 @@ def actions_of(policy: str, env, observations, infos, agents, rng, greedy, team)
 def main(args: argparse.Namespace) -> int:
     try:
         env, greedy = make_env(args)
-    except TrainError as e:
+    except RunError as e:
         print(f"ffire show: error: {e}", file=sys.stderr)
         return 2
     policy = args.policy or "clockwise"
     observations, infos = env.reset(seed=args.seed)
     agents = {a: ClockwiseAgent(env.config, seed=args.seed + i) for i, a in enumerate(env.agents)}
-    team = TeamPolicy(env.config) if policy == "team" else None
+    team = make_heuristic("team", env.config) if policy == "team" else None
     rng = np.random.default_rng(args.seed)
     frames = [env.render()]
     returns = dict.fromkeys(env.possible_agents, 0.0)

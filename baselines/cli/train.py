@@ -28,8 +28,9 @@ from baselines.learning.config import (ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES, 
                                        REPLAY_MODES, TARGET_MODES, TARGET_UNITS, LearnerConfig,
                                        mixer_problem)
 from baselines.runs.checkpoint import write_json_atomic
-from baselines.runs.folder import (CONFIG, EPISODES, TrainError, config_diff, identity,
-                                   read_run_config, run_config, sha256_file)
+from baselines.runs.config import DemoSource, run_config
+from baselines.runs.folder import (CONFIG, EPISODES_CSV, RunError, config_diff, identity,
+                                   read_run_config, sha256_file)
 from baselines.runs.workers import train_run
 from ffire_marl.config import PRESETS, FireConfig
 
@@ -111,7 +112,7 @@ def _fire(args, base: dict | None) -> FireConfig:
 def _learner(args, base: dict | None) -> LearnerConfig:
     if base is None:
         if args.algo is None:
-            raise TrainError("--algo is required for a new run")
+            raise RunError("--algo is required for a new run")
         learner = LearnerConfig.for_algo(args.algo).to_dict()
     else:
         learner = dict(base["learner"])
@@ -122,22 +123,21 @@ def _learner(args, base: dict | None) -> LearnerConfig:
     return LearnerConfig.from_dict(learner)
 
 
-def _demos(args, fire: FireConfig, base: dict | None) -> dict:
-    """The demonstrations entry of the run config (a file is read and hashed now)."""
+def _demos(args, fire: FireConfig, base: dict | None) -> DemoSource:
+    """The demonstrations of the run (a file is read and hashed now)."""
     if args.demos_file is not None:
         try:
             tr = load_demos(args.demos_file, fire)
         except (ValueError, FileNotFoundError) as e:
-            raise TrainError(f"--demos-file: {e}") from None
+            raise RunError(f"--demos-file: {e}") from None
         if args.demos is not None and args.demos != tr.n_episodes:
-            raise TrainError(f"--demos {args.demos} but {args.demos_file!r} holds "
-                             f"{tr.n_episodes} demonstration episodes")
-        return dict(source="file", episodes=int(tr.n_episodes), transitions=int(len(tr)),
-                    file=str(Path(args.demos_file).resolve()), sha256=sha256_file(args.demos_file))
+            raise RunError(f"--demos {args.demos} but {args.demos_file!r} holds "
+                           f"{tr.n_episodes} demonstration episodes")
+        return DemoSource.from_file(Path(args.demos_file).resolve(), tr.n_episodes, len(tr),
+                                    sha256_file(args.demos_file))
     if args.demos is not None:
-        return (dict(source="generated", episodes=int(args.demos), seeding="per run")
-                if args.demos > 0 else dict(source="none", episodes=0))
-    return base["demos"] if base is not None else dict(source="none", episodes=0)
+        return DemoSource.generated(args.demos)
+    return DemoSource.from_dict(base["demos"] if base is not None else None)
 
 
 def requested_config(args, base: dict | None) -> dict:
@@ -146,10 +146,10 @@ def requested_config(args, base: dict | None) -> dict:
     try:
         fire, lcfg = _fire(args, base), _learner(args, base)
     except (ValueError, TypeError) as e:
-        raise TrainError(str(e)) from None
+        raise RunError(str(e)) from None
     problem = mixer_problem(lcfg, fire.n_bulldozers, fire.reward_sharing)
     if problem:
-        raise TrainError(problem)
+        raise RunError(problem)
     if base is None:
         seeds_n, seed0, episodes, workers = 10, 0, 10000, min(os.cpu_count() or 1, 2)
     else:
@@ -173,32 +173,32 @@ def prepare_run(args) -> tuple[Path, dict, bool]:
     resume = args.resume is not None
     out = args.resume if isinstance(args.resume, str) else args.out
     if out is None:
-        raise TrainError("--out DIR is required (or --resume DIR)")
+        raise RunError("--out DIR is required (or --resume DIR)")
     if isinstance(args.resume, str) and args.out is not None and \
             Path(args.out).resolve() != Path(args.resume).resolve():
-        raise TrainError(f"--resume {args.resume!r} and --out {args.out!r} name different folders")
+        raise RunError(f"--resume {args.resume!r} and --out {args.out!r} name different folders")
     out = Path(out)
     if resume:
         saved = read_run_config(out, "--resume: ")
         cfg = requested_config(args, saved)
         diff = config_diff(identity(saved), identity(cfg))
         if diff:
-            raise TrainError(f"--resume: the options given differ from the run in {str(out)!r}: "
-                             + "; ".join(diff))
+            raise RunError(f"--resume: the options given differ from the run in {str(out)!r}: "
+                           + "; ".join(diff))
         return out, dict(saved, checkpoint_every=cfg["checkpoint_every"], threads=cfg["threads"]), True
     cfg = requested_config(args, None)
-    held = [n for n in (CONFIG, EPISODES, "workers") if (out / n).exists()]
+    held = [n for n in (CONFIG, EPISODES_CSV, "workers") if (out / n).exists()]
     if held:
         what = "another run" if (out / CONFIG).exists() and _differs(out / CONFIG, cfg) else "a run"
-        raise TrainError(f"{str(out)!r} already holds {what} ({', '.join(held)}); pass --resume "
-                         f"to continue it (same options) or choose another --out")
+        raise RunError(f"{str(out)!r} already holds {what} ({', '.join(held)}); pass --resume "
+                       f"to continue it (same options) or choose another --out")
     return out, cfg, False
 
 
 def _differs(path: Path, cfg: dict) -> bool:
     try:
         return bool(config_diff(identity(json.loads(path.read_text())), identity(cfg)))
-    except (ValueError, OSError, TrainError):
+    except (ValueError, OSError, RunError):
         return True
 
 
@@ -214,7 +214,7 @@ def main(args: argparse.Namespace) -> int:
         if not resume:
             write_json_atomic(out / CONFIG, cfg)
         summary = train_run(out, cfg, resume=resume, progress=not args.no_progress)
-    except TrainError as e:
+    except RunError as e:
         print(f"ffire train: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,14 +1,18 @@
-"""The compact results of a setting: per-seed means of the last episodes, rates, and
-downsampled learning curves (what ``ffire report`` reads, committed in ``docs/results``).
+"""Episodes of training runs, for both suites: the one reader of a run's
+``episodes.csv`` (:func:`read_episodes`, by column name), and the compact results of a
+paper setting: per-seed means of the last episodes, rates, and downsampled learning
+curves (what ``ffire report`` reads, committed in ``docs/results``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from baselines.runs.folder import EPISODES
+from baselines.runs.folder import EPISODE_COLUMNS, EPISODES_CSV
 
 CURVE_POINTS = 200  # points per seed in the stored learning curves
 
@@ -47,15 +51,56 @@ def summarize_episodes(seeds: np.ndarray, episode: np.ndarray, returns: np.ndarr
     return out
 
 
-def read_episodes(run_dir: Path) -> np.ndarray:
-    """A training run's ``episodes.csv`` as a float array, one row per episode, columns
-    seed, episode, return, length, died, contained (:mod:`baselines.runs.folder`)."""
-    return np.loadtxt(Path(run_dir) / EPISODES, delimiter=",", skiprows=1, ndmin=2)
+@dataclass(frozen=True)
+class Episodes:
+    """The rows of a training run's ``episodes.csv``, a column each (in file order)."""
+
+    seed: np.ndarray       # int
+    episode: np.ndarray    # int: the episode's index within its seed's run
+    returns: np.ndarray    # float: the column ``return``
+    length: np.ndarray     # int: env steps
+    died: np.ndarray       # bool
+    contained: np.ndarray  # bool
+
+    def of_seed(self, seed: int) -> "Episodes":
+        """The episodes of ``seed``, in episode order."""
+        rows = np.flatnonzero(self.seed == seed)
+        rows = rows[np.argsort(self.episode[rows], kind="stable")]
+        return Episodes(*(getattr(self, f.name)[rows] for f in dataclasses.fields(self)))
+
+
+def read_episodes(run_dir: Path) -> Episodes:
+    """A training run's ``episodes.csv`` (``run_dir`` or the file itself), its columns
+    found by name (:data:`baselines.runs.folder.EPISODE_COLUMNS`)."""
+    path = Path(run_dir)
+    if path.is_dir():
+        path = path / EPISODES_CSV
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+    missing = [c for c in EPISODE_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{path}: no column {missing} in its header {header}")
+    d = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2).reshape(-1, len(header))
+    col = {name: d[:, header.index(name)] for name in EPISODE_COLUMNS}
+    return Episodes(seed=col["seed"].astype(np.int64), episode=col["episode"].astype(np.int64),
+                    returns=col["return"], length=col["length"].astype(np.int64),
+                    died=col["died"].astype(bool), contained=col["contained"].astype(bool))
+
+
+def read_returns(run_dir) -> tuple[list[int], np.ndarray]:
+    """(seeds, returns (n_seeds, n_episodes)) of a training run's ``episodes.csv``, each
+    seed's in episode order; seeds with fewer episodes than the others are cut to the
+    common length."""
+    d = read_episodes(run_dir)
+    seeds = sorted(int(s) for s in np.unique(d.seed))
+    per = [d.of_seed(s).returns for s in seeds]
+    n = min(len(r) for r in per)
+    return seeds, np.array([r[:n] for r in per], dtype=np.float64)
 
 
 def summarize_run_dir(run_dir: Path, cfg: dict, last: int) -> dict:
     """:func:`summarize_episodes` of a training run's ``episodes.csv``, and its steps."""
     d = read_episodes(run_dir)
-    out = summarize_episodes(d[:, 0].astype(int), d[:, 1].astype(int), d[:, 2],
-                             d[:, 4].astype(bool), d[:, 5].astype(bool), cfg["episodes"], last)
-    return dict(out, env_steps=int(d[:, 3].sum()))
+    out = summarize_episodes(d.seed, d.episode, d.returns, d.died, d.contained,
+                             cfg["episodes"], last)
+    return dict(out, env_steps=int(d.length.sum()))

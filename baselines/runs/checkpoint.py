@@ -3,7 +3,7 @@
 A checkpoint is one ``torch.save`` file of a nested dict (its ``format`` and
 ``format_version`` say what it is); numpy arrays travel as tensors with their dtype,
 so loading needs no pickle (``weights_only=True``). A missing, truncated, corrupt or
-foreign file raises :class:`CheckpointError`, a :class:`~baselines.runs.folder.TrainError`
+foreign file raises :class:`CheckpointError`, a :class:`~baselines.runs.folder.RunError`
 that names the file. :func:`write_json_atomic` replaces a JSON file atomically too
 (temporary file + ``os.replace``, without the fsync): ``config.json``, the experiments'
 results.
@@ -19,13 +19,13 @@ import numpy as np
 import torch
 
 from baselines.formats import check_header
-from baselines.runs.folder import TrainError
+from baselines.runs.folder import RunError
 
 CHECKPOINT_FORMAT = "ffire-train-checkpoint"
 CHECKPOINT_VERSION = 1
 
 
-class CheckpointError(TrainError):
+class CheckpointError(RunError):
     pass
 
 

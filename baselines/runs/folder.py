@@ -3,7 +3,8 @@
 An ``ffire train --out DIR`` folder holds:
 
 * ``config.json``: everything needed to reproduce the run (rules, learner config,
-  seeds, demonstrations, workers, version, command line), :func:`run_config`;
+  seeds, demonstrations, workers, version, command line),
+  :class:`baselines.runs.config.RunConfig`;
 * ``episodes.csv``: one row per episode of every run, ``seed,episode,return,length,died,contained``,
   in the order the episodes ended (within one environment step, by seed), whatever
   the number of workers;
@@ -33,36 +34,17 @@ from ffire_marl.config import FireConfig
 CHECKPOINT = "checkpoint.pt"
 PART = "part.csv"
 CONFIG = "config.json"
-EPISODES = "episodes.csv"
+EPISODES_CSV = "episodes.csv"  # the file (not a count of episodes)
+EPISODE_COLUMNS = ("seed", "episode", "return", "length", "died", "contained")  # episodes.csv's
 RUN_FORMAT = "ffire-train-run"
 # config.json keys that do not change the results (ignored when comparing runs)
 NON_IDENTITY_KEYS = ("checkpoint_every", "threads", "command", "version")
 
 
-class TrainError(Exception):
-    """A user-facing error (bad input, unusable output folder or checkpoint)."""
-
-
-def run_config(fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
-               demos: dict, checkpoint_every: int = 500, threads: int = 1, workers: int = 1,
-               command: list[str] | None = None) -> dict:
-    """The ``config.json`` content of a training run."""
-    from ffire_marl import __version__
-
-    return {
-        "format": RUN_FORMAT,
-        "version": __version__,
-        "algo": learner.algo,
-        "fire_config": fire.to_dict(),
-        "learner": learner.to_dict(),
-        "seeds": [int(s) for s in seeds],
-        "episodes": int(episodes),
-        "demos": demos,
-        "workers": int(min(workers, len(seeds))),
-        "checkpoint_every": int(checkpoint_every),
-        "threads": int(threads),
-        "command": list(command) if command is not None else None,
-    }
+class RunError(Exception):
+    """A user-facing error of a training run: bad input, an unusable output folder, run
+    config or checkpoint. (:class:`baselines.learning.trainer.TrainerError` is the
+    trainer's own: options it cannot train with; the run turns it into this.)"""
 
 
 def identity(cfg: dict) -> dict:
@@ -78,7 +60,7 @@ def identity(cfg: dict) -> dict:
         if "learner" in out:
             out["learner"] = LearnerConfig.from_dict(out["learner"]).to_dict()
     except (TypeError, ValueError) as e:
-        raise TrainError(f"a run config that cannot be read: {e}") from None
+        raise RunError(f"a run config that cannot be read: {e}") from None
     return out
 
 
@@ -103,16 +85,16 @@ def sha256_file(path) -> str:
 
 
 def read_run_config(run_dir: Path, context: str = "") -> dict:
-    """The ``config.json`` of the training run in ``run_dir``, or TrainError saying why not."""
+    """The ``config.json`` of the training run in ``run_dir``, or RunError saying why not."""
     cfg_path = Path(run_dir) / CONFIG
     if not cfg_path.exists():
-        raise TrainError(f"{context}{str(run_dir)!r} holds no training run ({CONFIG} missing)")
+        raise RunError(f"{context}{str(run_dir)!r} holds no training run ({CONFIG} missing)")
     try:
         cfg = json.loads(cfg_path.read_text())
         if cfg.get("format") != RUN_FORMAT:
             raise ValueError("not an ffire training run config")
     except (ValueError, OSError) as e:
-        raise TrainError(f"{str(cfg_path)!r} is unreadable: {e}") from None
+        raise RunError(f"{str(cfg_path)!r} is unreadable: {e}") from None
     return cfg
 
 

@@ -19,14 +19,14 @@ from baselines.agents.greedy import GreedyPolicy
 from baselines.formats import check_header
 from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import LearnerStateError, build_net
-from baselines.runs.folder import TrainError
+from baselines.runs.folder import RunError
 from ffire_marl.config import FireConfig
 
 POLICY_FORMAT = "ffire-policy"
 POLICY_VERSION = 1
 
 
-class PolicyFileError(TrainError):
+class PolicyFileError(RunError):
     pass
 
 

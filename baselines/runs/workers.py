@@ -22,10 +22,12 @@ steps since the last scheduled checkpoint.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,14 +38,15 @@ from baselines.learning.adam import flush_denormals
 from baselines.learning.config import LearnerConfig
 from baselines.learning.trainer import Trainer, TrainerError
 from baselines.runs.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
-                                       load_checkpoint, save_checkpoint)
-from baselines.runs.folder import (CHECKPOINT, EPISODES, PART, TrainError, config_diff, identity,
-                                   sha256_file, worker_dir, worker_seeds)
+                                       load_checkpoint, save_checkpoint, write_json_atomic)
+from baselines.runs.config import RunConfig
+from baselines.runs.folder import (CHECKPOINT, CONFIG, EPISODE_COLUMNS, EPISODES_CSV, PART,
+                                   RunError, config_diff, identity, sha256_file, worker_dir,
+                                   worker_seeds)
+from baselines.runs.jobs import wait_or_kill
 from baselines.runs.signals import set_parent_death_signal, sigterm_interrupts, stop_requests
-from ffire_marl.config import FireConfig
 
-CSV_HEADER = "seed,episode,return,length,died,contained\n"
-CHECKPOINT_WAIT_S = 300.0  # a stopped worker's last checkpoint (14x14: ~2 GB of replay)
+CSV_HEADER = ",".join(EPISODE_COLUMNS) + "\n"
 
 
 def progress_stats(episodes_done, env_steps, updates: int, lcfg: LearnerConfig, wall_s: float,
@@ -60,21 +63,45 @@ def format_row(seed: int, episode: int, ret: float, length: int, died: bool, con
     return f"{seed},{episode},{ret:.10g},{length},{int(died)},{int(contained)}\n"
 
 
-def _load_demos_arg(cfg: dict, fire: FireConfig):
-    d = cfg["demos"]
-    if d["source"] == "file":
-        path = d["file"]
+def _load_demos(run: RunConfig):
+    """The ``demos`` argument of the trainer: None, the episodes each run generates, or
+    the transitions of the run's file (checked against the hash it started with)."""
+    d = run.demos
+    if d.source == "file":
         try:
-            tr = load_demos(path, fire)
+            tr = load_demos(d.file, run.fire)
         except (ValueError, FileNotFoundError) as e:
-            raise TrainError(f"--demos-file: {e}") from None
-        if sha256_file(path) != d["sha256"]:
-            raise TrainError(f"demonstrations file {path!r} changed since the run started "
-                             f"(sha256 differs)")
+            raise RunError(f"--demos-file: {e}") from None
+        if sha256_file(d.file) != d.sha256:
+            raise RunError(f"demonstrations file {d.file!r} changed since the run started "
+                           f"(sha256 differs)")
         return tr
-    if d["source"] == "generated":
-        return int(d["episodes"])
+    if d.source == "generated":
+        return d.episodes
     return None
+
+
+@dataclass(frozen=True)
+class WorkerMessage:
+    """What a worker sends its parent: ``"rows"`` (progress) and ``"done"`` carry the
+    rows of the steps up to ``horizon`` since the last message and the worker's
+    :func:`progress_stats`; ``"error"`` the error's text; ``"interrupted"`` nothing (the
+    worker was stopped by a signal, its checkpoint written)."""
+
+    kind: str
+    worker: int
+    horizon: int = -1
+    rows: list = field(default_factory=list)  # (step index, CSV line)
+    stats: dict | None = None
+    error: str | None = None
+
+    @classmethod
+    def failed(cls, worker: int, error: str) -> "WorkerMessage":
+        return cls("error", worker, error=error)
+
+    @classmethod
+    def stopped(cls, worker: int) -> "WorkerMessage":
+        return cls("interrupted", worker)
 
 
 def _worker_checkpoint_ok(path: Path, cfg: dict, seeds: list[int]) -> dict:
@@ -96,23 +123,22 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
     ``wdir/checkpoint.pt`` this worker's state.
     """
     wdir.mkdir(parents=True, exist_ok=True)
-    fire = FireConfig.from_dict(cfg["fire_config"])
-    lcfg = LearnerConfig.from_dict(cfg["learner"])
-    every = int(cfg["checkpoint_every"])
+    run = RunConfig.from_dict(cfg)
+    fire, lcfg, every = run.fire, run.learner, run.checkpoint_every
     ckpt_path, part_path = wdir / CHECKPOINT, wdir / PART
     state = None
     if resume and ckpt_path.exists():
         state = _worker_checkpoint_ok(ckpt_path, cfg, seeds)
     try:
-        trainer = Trainer(fire, lcfg, seeds, cfg["episodes"],
-                          demos=None if state is not None else _load_demos_arg(cfg, fire),
-                          demo_policy=cfg["demos"].get("policy"))
+        trainer = Trainer(fire, lcfg, seeds, run.episodes,
+                          demos=None if state is not None else _load_demos(run),
+                          demo_policy=run.demos.policy)
         if state is not None:
             trainer.load_state_dict(state["trainer"])
     except TrainerError as e:
         if state is not None:
             raise CheckpointError(f"{str(ckpt_path)!r}: {e}") from None
-        raise TrainError(str(e)) from None
+        raise RunError(str(e)) from None
     if state is not None:
         os.truncate(part_path, state["csv_bytes"])
         next_ckpt = int(state["next_checkpoint"])
@@ -130,9 +156,9 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
     def report(kind="rows") -> None:
         nonlocal pending, last_emit
         wall = time.perf_counter() - t0
-        emit((kind, w, trainer.iteration - 1, pending,
-              progress_stats(trainer.episodes_done, trainer.env_steps, trainer.updates, lcfg,
-                             wall, elapsed0 + wall, trainer.finished)))
+        emit(WorkerMessage(kind, w, trainer.iteration - 1, pending, progress_stats(
+            trainer.episodes_done, trainer.env_steps, trainer.updates, lcfg, wall,
+            elapsed0 + wall, trainer.finished)))
         pending = []
         last_emit = time.perf_counter()
 
@@ -172,14 +198,14 @@ def _worker_entry(wdir, cfg, w, seeds, resume, conn, threads) -> None:  # pragma
     torch.set_num_threads(threads)
     try:
         _worker_loop(Path(wdir), cfg, w, seeds, resume, conn.send)
-    except TrainError as e:
-        conn.send(("error", w, str(e), None, None))
+    except RunError as e:
+        conn.send(WorkerMessage.failed(w, str(e)))
     except KeyboardInterrupt:  # stopped by a signal, with a checkpoint written
-        conn.send(("interrupted", w, None, None, None))
+        conn.send(WorkerMessage.stopped(w))
     except BaseException:
         import traceback
 
-        conn.send(("error", w, traceback.format_exc(), None, None))
+        conn.send(WorkerMessage.failed(w, traceback.format_exc()))
     finally:
         conn.close()
 
@@ -210,16 +236,16 @@ class _Merger:
             f.writelines(rows)
         self.f = open(self.path, "a", buffering=1 << 16)
 
-    def handle(self, msg) -> None:
-        kind, w, horizon, rows, stats = msg
-        if kind == "error":
-            raise TrainError(f"worker {w} failed: {horizon}")
-        if kind == "interrupted":
+    def handle(self, msg: WorkerMessage) -> None:
+        w = msg.worker
+        if msg.kind == "error":
+            raise RunError(f"worker {w} failed: {msg.error}")
+        if msg.kind == "interrupted":
             raise KeyboardInterrupt(f"worker {w} was stopped by a signal")
-        self.pending[w].extend(rows)
-        self.horizon[w] = math.inf if kind == "done" else horizon
-        self.stats[w] = stats
-        for _, line in rows:
+        self.pending[w].extend(msg.rows)
+        self.horizon[w] = math.inf if msg.kind == "done" else msg.horizon
+        self.stats[w] = msg.stats
+        for _, line in msg.rows:
             self.recent.append(float(line.split(",")[2]))
         self.recent = self.recent[-1000:]
         self.flush()
@@ -264,7 +290,7 @@ class _Merger:
 def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = True) -> dict:
     """Run (or continue) the training described by ``cfg`` in folder ``out``.
 
-    The runs are split over ``cfg["workers"]`` processes (1: in this process), each
+    The runs are split over ``cfg``'s ``workers`` processes (1: in this process), each
     with its own folder ``out/workers/w<i>`` (part CSV and checkpoint); this process
     merges their rows into ``out/episodes.csv``. ``config.json`` must already be
     written. Returns a summary dict.
@@ -273,8 +299,9 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
     blocks = worker_seeds(cfg)
     W = len(blocks)
     parts = _resume_parts(out, cfg, blocks) if resume else _Parts.empty(W)
-    merger = _Merger(out / EPISODES, W, len(cfg["seeds"]) * cfg["episodes"], progress,
-                     f"train {cfg['algo']} x{len(cfg['seeds'])}")
+    run = RunConfig.from_dict(cfg)
+    merger = _Merger(out / EPISODES_CSV, W, len(run.seeds) * run.episodes, progress,
+                     f"train {run.algo} x{len(run.seeds)}")
     merger.pending, merger.horizon, merger.stats = parts.pending, parts.horizons, parts.stats
     # rows up to the earliest checkpoint go to episodes.csv now; the rest stay pending
     h = min(parts.horizons)
@@ -305,6 +332,22 @@ def train_run(out: Path, cfg: dict, *, resume: bool = False, progress: bool = Tr
                 elapsed_s=max([s["elapsed_s"] for s in stats], default=wall), workers=W)
 
 
+def train_or_resume(run_dir: Path, cfg: dict) -> dict:
+    """Train the run ``cfg`` in ``run_dir``, continuing it if it was started there (a run
+    there with other options is refused); returns ``train_run``'s summary."""
+    run_dir = Path(run_dir)
+    resume = (run_dir / CONFIG).exists()
+    if resume:
+        saved = json.loads((run_dir / CONFIG).read_text())
+        diff = config_diff(identity(saved), identity(cfg))
+        if diff:
+            raise ValueError(f"{run_dir} holds a run with other options: " + "; ".join(diff))
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(run_dir / CONFIG, cfg)
+    return train_run(run_dir, cfg, resume=resume, progress=False)
+
+
 class _Parts:
     """What the workers' folders hold when a run resumes: each worker's rows since the
     start (step index, line), the step of its checkpoint (inf once finished), whether
@@ -322,7 +365,7 @@ def _resume_parts(out: Path, cfg: dict, blocks: list[list[int]]) -> _Parts:
     """Validate every checkpoint first, then cut each part file back to its checkpoint
     and read its rows."""
     parts = _Parts.empty(len(blocks))
-    lcfg = LearnerConfig.from_dict(cfg["learner"])
+    run = RunConfig.from_dict(cfg)
     states = []
     for w, seeds in enumerate(blocks):
         p = worker_dir(out, w) / CHECKPOINT
@@ -344,11 +387,11 @@ def _resume_parts(out: Path, cfg: dict, blocks: list[list[int]]) -> _Parts:
                 it, rest = line.split(",", 1)
                 parts.pending[w].append((int(it), rest))
         tr = st["trainer"]
-        done = bool(np.all(np.asarray(tr["episodes_done"]) >= cfg["episodes"]))
+        done = bool(np.all(np.asarray(tr["episodes_done"]) >= run.episodes))
         parts.finished[w] = done
         if done:
             parts.stats[w] = progress_stats(tr["episodes_done"], tr["env_steps"], tr["updates"],
-                                            lcfg, 0.0, st["elapsed"], True)
+                                            run.learner, 0.0, st["elapsed"], True)
         parts.horizons[w] = math.inf if done else int(tr["iteration"]) - 1
     return parts
 
@@ -358,15 +401,16 @@ def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merg
     from multiprocessing.connection import wait
 
     ctx = mp.get_context("spawn")
-    procs, conns = {}, {}
+    threads = RunConfig.from_dict(cfg).threads
+    procs, pipes, conns = {}, {}, {}
     for w in todo:
         parent_end, child_end = ctx.Pipe(duplex=False)
         p = ctx.Process(target=_worker_entry, daemon=True,
                         args=(str(worker_dir(out, w)), cfg, w, blocks[w], resume, child_end,
-                              int(cfg.get("threads", 1))))
+                              threads))
         p.start()
         child_end.close()
-        procs[w], conns[parent_end] = p, w
+        procs[w], pipes[w], conns[parent_end] = p, parent_end, w
     try:
         with sigterm_interrupts():  # this process only merges
             while conns:
@@ -378,15 +422,13 @@ def _run_workers(out: Path, cfg: dict, blocks, todo, resume: bool, merger: _Merg
                         del conns[c]
                         procs[w].join(5)
                         if merger.horizon[w] != math.inf:
-                            raise TrainError(f"worker {w} exited unexpectedly "
-                                             f"(exit code {procs[w].exitcode})") from None
+                            raise RunError(f"worker {w} exited unexpectedly "
+                                           f"(exit code {procs[w].exitcode})") from None
                         continue
                     merger.handle(msg)
     finally:
         for p in procs.values():
             if p.is_alive():
                 p.terminate()  # SIGTERM: the worker checkpoints, then exits
-        for p in procs.values():
-            p.join(CHECKPOINT_WAIT_S)
-            if p.is_alive():
-                p.kill()
+        # reading their pipes meanwhile: a worker blocked sending rows never checkpoints
+        wait_or_kill([(procs[w], pipes[w]) for w in procs])

@@ -8,6 +8,7 @@ means the same for a heuristic, a value learner and a BenchMARL learner.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -40,7 +41,17 @@ def greedy_summary(log: EpisodeLog) -> dict:
     s, o = log.summary(), log.outcomes()
     return dict(eval_return=s["mean_return"], containment_rate=s["containment_rate"],
                 death_rate=s["death_rate"], steps_to_containment=o["mean_steps_to_containment"],
-                forest_saved=o["forest_saved"], eval_episodes=s["episodes"])
+                undamaged_fraction=o["forest_saved"], eval_episodes=s["episodes"])
+
+
+OLD_KEYS = {"forest_saved": "undamaged_fraction"}
+"""The keys of cell results written before, and their names now."""
+
+
+def read_cell_result(d: dict) -> dict:
+    """A cell's compact result as this version names its keys (a result written before
+    a rename reads the same)."""
+    return {OLD_KEYS.get(k, k): v for k, v in d.items()}
 
 
 def seed_rows(training: list[dict], greedy: list[dict]) -> dict:
@@ -52,3 +63,41 @@ def seed_rows(training: list[dict], greedy: list[dict]) -> dict:
             for k, v in row.items():
                 out.setdefault(k, []).append(None if isinstance(v, float) and math.isnan(v) else v)
     return out
+
+
+@dataclass
+class SeedResult:
+    """One seed of a cell: its :func:`training_summary` and :func:`greedy_summary`, the
+    wall time it took, and the identity of the cell it belongs to. A BenchMARL cell keeps
+    each finished seed as ``settings/<cell>/seed_<s>.json`` (:meth:`to_dict`)."""
+
+    training: dict
+    greedy: dict
+    wall_s: float = 0.0
+    identity: dict | None = None
+
+    def to_dict(self) -> dict:
+        return dict(identity=self.identity, training=self.training, greedy=self.greedy,
+                    wall_s=self.wall_s)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SeedResult":
+        return cls(d["training"], read_cell_result(d["greedy"]), float(d["wall_s"]),
+                   d.get("identity"))
+
+
+@dataclass
+class CellRun:
+    """What running a cell gave: each seed's result, and the time the cell took in
+    earlier invocations (a resumed cell)."""
+
+    seeds: list[SeedResult] = field(default_factory=list)
+    earlier_s: float = 0.0
+
+    def best_seed(self) -> int:
+        """The seed whose greedy episodes returned most (the one the GIF shows)."""
+        return int(np.argmax([s.greedy["eval_return"] for s in self.seeds]))
+
+    def rows(self) -> dict:
+        """The per-seed lists of the cell's result (:func:`seed_rows`)."""
+        return seed_rows([s.training for s in self.seeds], [s.greedy for s in self.seeds])

@@ -15,16 +15,17 @@ mark where it falls outside that interval.
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 
-from baselines.experiments import paper
-from baselines.experiments.figures import fig4
-from baselines.experiments.protocol import DEFAULT_PRESET, preset_of
+from baselines.experiments.paper import published
+from baselines.experiments.paper.figures import fig4
+from baselines.experiments.paper.protocol import DEFAULT_PRESET, preset_of
 from baselines.experiments.statistics import seed_stats
+from baselines.experiments.suite import copy_results, json_files, results_folder
 from baselines.learning.config import LearnerConfig
+from baselines.runs.jobs import wall_times
 from ffire_marl.config import PRESETS, FireConfig
 
 NOTES = "reproduction_notes.md"  # the hand-written findings, linked when present
@@ -46,14 +47,10 @@ TEXT_VS_IMPLEMENTATION = [
 
 
 def load_results(root: Path) -> dict[str, dict]:
-    folder = root / "results" if (root / "results").is_dir() else root
+    folder = results_folder(root)
     out = {}
-    for p in sorted(folder.glob("*.json")):
-        try:
-            r = json.loads(p.read_text())
-        except ValueError as e:
-            raise ValueError(f"{p}: not a result file ({e})") from None
-        if r.get("kind") in ("learner", "baseline"):
+    for _, r in json_files(folder):
+        if isinstance(r, dict) and r.get("kind") in ("learner", "baseline"):
             out[r["setting"]] = r
     if not out:
         raise ValueError(f"no result files in {folder} (run `ffire reproduce --out {root}` first)")
@@ -75,10 +72,10 @@ def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
             "| curve sd: ours / paper | curve best: ours / paper |",
             "|---|---|---|---|---|---|---|---|---|"]
     outside = []
-    paper_curve = paper.CURVE_SD_BEST[(n, demos)]
-    entries = [("baseline", "Baseline", results.get(f"baseline_N{n}"), paper.BASELINE[n])]
-    entries += [(algo, label, results.get(f"N{n}_d{demos}_{algo}"), paper.MEANS[(n, demos)][algo])
-                for algo, label in paper.LABELS.items()]
+    paper_curve = published.CURVE_SD_BEST[(n, demos)]
+    entries = [("baseline", "Baseline", results.get(f"baseline_N{n}"), published.BASELINE[n])]
+    entries += [(algo, label, results.get(f"N{n}_d{demos}_{algo}"), published.MEANS[(n, demos)][algo])
+                for algo, label in published.LABELS.items()]
     for key, label, r, p in entries:
         sd_p, best_p = paper_curve[key]
         if r is None:
@@ -117,17 +114,17 @@ def headline_claims(results: dict) -> list[str]:
         pairs = [("sarsa", "q"), ("dueling-sarsa", "dueling-q")]
         got = [(on, off, mean(f"N{n}_d1000_{on}"), mean(f"N{n}_d1000_{off}")) for on, off in pairs]
         if all(a and b for *_, a, b in got):
-            parts = [f"{paper.LABELS[on]} {a['mean']:.0f} vs {paper.LABELS[off]} {b['mean']:.0f}"
+            parts = [f"{published.LABELS[on]} {a['mean']:.0f} vs {published.LABELS[off]} {b['mean']:.0f}"
                      for on, off, a, b in got]
             ok = all(a["mean"] > b["mean"] for *_, a, b in got)
             lines.append(f"- With 1000 demonstrations the on-policy learners beat the off-policy "
                          f"ones on {n}×{n}: {'; '.join(parts)} — {'holds' if ok else 'does **not** hold'}.")
         else:
             lines.append(f"- On- vs off-policy with 1000 demonstrations on {n}×{n}: not run.")
-    zero = [(a, mean(f"N14_d0_{a}")) for a in paper.LABELS]
+    zero = [(a, mean(f"N14_d0_{a}")) for a in published.LABELS]
     if all(s for _, s in zero):
         ok = all(s["mean"] < 0 for _, s in zero)
-        parts = ", ".join(f"{paper.LABELS[a]} {s['mean']:.0f}" for a, s in zero)
+        parts = ", ".join(f"{published.LABELS[a]} {s['mean']:.0f}" for a, s in zero)
         lines.append(f"- Without demonstrations every learner is negative on 14×14: {parts} — "
                      f"{'holds' if ok else 'does **not** hold'}.")
     else:
@@ -200,12 +197,12 @@ def reproduce_command(results: dict) -> str:
 
 
 def protocol_complete(results: dict) -> bool:
-    """Every cell of the paper's tables ran its protocol: 10 seeds x 10,000 episodes,
+    """Every setting of the paper's tables ran its protocol: 10 seeds x 10,000 episodes,
     judged on the last 2500."""
-    for n, d, a in paper.cells():
+    for n, d, a in published.settings():
         r = results.get(f"N{n}_d{d}_{a}")
         if r is None or (len(r["final_mean"]), r["episodes"], r["last"]) != (
-                paper.SEEDS, paper.EPISODES, paper.LAST):
+                published.SEEDS, published.EPISODES_PER_RUN, published.LAST):
             return False
     return True
 
@@ -229,25 +226,11 @@ def cost_lines(results: dict, grid_file: Path) -> list[str]:
         lines.append("Settings split over more than one process: "
                      + ", ".join(f"`{s}`" for s in split) + ".")
     if grid_file.exists():
-        g = json.loads(grid_file.read_text())
-        if g.get("wall_s_sessions"):
+        w = wall_times(json.loads(grid_file.read_text()))
+        if w:
             lines.append(f"Wall time recorded in `grid.json` by the `ffire reproduce` "
-                         f"invocations: {sum(g['wall_s_sessions']) / 3600:.2f} h over "
-                         f"{len(g['wall_s_sessions'])} invocation(s).")
+                         f"invocations: {sum(w) / 3600:.2f} h over {len(w)} invocation(s).")
     return lines
-
-
-def copy_results(names, src_dir: Path, spec: Path | None, copy_dir: Path) -> None:
-    """Copy the compact results ``<name>.json`` of ``src_dir`` and the run's ``spec``
-    file (when there is one; it keeps the wall times once the run folder is gone) into
-    ``copy_dir``, unless they are already there."""
-    if copy_dir.resolve() == src_dir.resolve():
-        return
-    copy_dir.mkdir(parents=True, exist_ok=True)
-    for name in names:
-        shutil.copy2(src_dir / f"{name}.json", copy_dir / f"{name}.json")
-    if spec is not None and spec.exists():
-        shutil.copy2(spec, copy_dir / spec.name)
 
 
 def write_report(root: Path, docs: Path) -> Path:
@@ -256,7 +239,7 @@ def write_report(root: Path, docs: Path) -> Path:
     root, docs = Path(root), Path(docs)
     results = load_results(root)
     docs.mkdir(parents=True, exist_ok=True)
-    src_dir = root / "results" if (root / "results").is_dir() else root
+    src_dir = results_folder(root)
     copy_results(results, src_dir, root / "grid.json", docs / "results")
     fig4(results, docs / "figures" / "fig4.png")
     lines = _header(results, root) + ["## Options", "", *options_used(results), "",
@@ -285,7 +268,7 @@ def _header(results: dict, root: Path) -> list[str]:
     seeds = sorted({len(r["final_mean"]) for r in learners}) or [len(any_r["final_mean"])]
     episodes = sorted({r["episodes"] for r in results.values()})
     scope = ("the whole grid of the paper's protocol" if protocol_complete(results) else
-             f"{len(learners)} of the {len(paper.cells())} settings of the paper's tables")
+             f"{len(learners)} of the {len(published.settings())} settings of the paper's tables")
     return [
         "# Reproduction of Hammond et al.: Tables II–VII and Fig. 4",
         "",
@@ -307,14 +290,14 @@ def _tables(results: dict) -> list[str]:
              "curve, and the paper's \"Std. Dev.\" and \"Best Reward\" are that curve's "
              "standard deviation and maximum (the only reading that fits its baseline rows: "
              "80 and 1387 on 10×10).", ""]
-    for (n, demos), num in paper.TABLE_NUMBERS.items():
+    for (n, demos), num in published.TABLE_NUMBERS.items():
         md, _ = table(results, n, demos)
         lines += [f"## Table {num}: {n}×{n}, {demos} demonstration episodes", "", md, ""]
     return lines
 
 
 def _outside(results: dict, docs: Path) -> list[str]:
-    outside = [s for (n, d) in paper.TABLE_NUMBERS for s in table(results, n, d)[1]]
+    outside = [s for (n, d) in published.TABLE_NUMBERS for s in table(results, n, d)[1]]
     lines = ["## Where the paper's mean falls outside our 95 % interval", ""]
     if outside:
         lines.append("Settings: " + ", ".join(f"`{s}`" for s in outside) + ".")

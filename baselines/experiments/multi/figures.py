@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.experiments.figures import _pyplot
-from baselines.experiments.multi import LEARNERS
+from baselines.experiments.multi.cells import LEARNERS
+from baselines.experiments.plotting import pyplot
 from baselines.experiments.statistics import seed_stats
 
 
@@ -26,7 +26,7 @@ def _save(fig, path: Path, plt) -> None:
 
 def return_vs_k(results: list[dict], scenario: str, path: Path) -> None:
     """One panel per N: each learner's mean return (95 % CI over seeds) against k."""
-    plt = _pyplot()
+    plt = pyplot()
     rs = [r for r in results if r["scenario"] == scenario]
     sizes = sorted({r["grid_size"] for r in rs})
     fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4), squeeze=False)
@@ -58,7 +58,7 @@ def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
     """One panel per (N, k) with learners: each learner's return per block of training
     episodes (mean over seeds, at the seeds' mean env steps), the team heuristic's mean as
     a dashed line."""
-    plt = _pyplot()
+    plt = pyplot()
     rs = [r for r in results if r["scenario"] == scenario]
     panels = sorted({(r["grid_size"], r["n_bulldozers"]) for r in rs
                      if r["learner_kind"] != "heuristic"})

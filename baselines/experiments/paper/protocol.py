@@ -3,7 +3,7 @@ the ``ffire train`` run config of each.
 
 A *setting* is (grid size, demonstration episodes, algorithm); the paper's grid is
 4 algorithms x {0, 100, 1000} demonstrations x {10, 14}, 10 seeds x 10,000 episodes
-(:mod:`baselines.experiments.paper`). The *options* are a preset of the rules
+(:mod:`baselines.experiments.paper.published`). The *options* are a preset of the rules
 (:data:`ffire_marl.config.PRESETS`, by default ``"implementation"``, whose code
 produced the published tables) plus any ``KEY=VALUE`` changes of ``FireConfig`` or
 ``LearnerConfig`` fields; they are part of a grid's identity.
@@ -11,16 +11,14 @@ produced the published tables) plus any ``KEY=VALUE`` changes of ``FireConfig`` 
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
 
+from baselines.experiments.suite import suite_options
 from baselines.learning.config import LearnerConfig
-from baselines.runs.folder import run_config
+from baselines.runs.config import DemoSource, run_config
 from ffire_marl.config import PRESETS, FireConfig
 
 DEFAULT_PRESET = "implementation"
-GRID_FIELDS = ("grid_size", "n_bulldozers", "target_rule", "head")  # set by the grid itself
 
 
 @dataclass(frozen=True)
@@ -45,37 +43,9 @@ def grid(grid_sizes, demos, algos) -> list[Setting]:
 
 
 def grid_options(assignments: list[str] | None = None, preset: str = DEFAULT_PRESET) -> dict:
-    """``{"fire": {...}, "learner": {...}}``: the fields ``preset`` sets, then each
-    ``KEY=VALUE`` of ``assignments`` (VALUE read as JSON when it parses, e.g. ``false``,
-    ``0.01``; as a string otherwise). Unknown keys and bad values raise ``ValueError``."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose from {tuple(PRESETS)}")
-    fire_fields = {f.name for f in dataclasses.fields(FireConfig)}
-    learner_fields = {f.name for f in dataclasses.fields(LearnerConfig)}
-    fire, learner = dict(PRESETS[preset]), {}
-    for item in assignments or []:
-        key, sep, raw = item.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        if key in GRID_FIELDS:
-            raise ValueError(f"--set {key}: the grid sets {key} itself (see --grid-sizes, --algos)")
-        try:
-            value = json.loads(raw)
-        except ValueError:
-            value = raw
-        if key in fire_fields:
-            fire[key] = value
-        elif key in learner_fields:
-            learner[key] = value
-        else:
-            raise ValueError(f"--set {key}: not a FireConfig or LearnerConfig field")
-    try:  # validate now: the error names the field
-        FireConfig.from_dict(fire)
-        LearnerConfig.from_dict(learner)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"--set: {e}") from None
-    return {"fire": fire, "learner": learner}
+    """The grid's options (:func:`baselines.experiments.suite.suite_options`): the
+    fields of ``preset`` (default ``"implementation"``), then the ``KEY=VALUE`` changes."""
+    return suite_options(assignments, preset, suite="grid")
 
 
 def preset_of(fire_options: dict) -> tuple[str, dict]:
@@ -87,7 +57,7 @@ def preset_of(fire_options: dict) -> tuple[str, dict]:
     return DEFAULT_PRESET, dict(fire_options)
 
 
-def fire_config(fire_options: dict, grid_size: int) -> FireConfig:
+def grid_fire_config(fire_options: dict, grid_size: int) -> FireConfig:
     """The grid's ``FireConfig`` on ``grid_size`` x ``grid_size`` (learners and baseline)."""
     return FireConfig.from_dict(dict(fire_options, grid_size=grid_size))
 
@@ -97,9 +67,8 @@ def setting_config(setting: Setting, seeds: int, episodes: int, options: dict | 
     """The ``ffire train`` run config of one setting under ``options`` (by default
     :func:`grid_options`), its seeds split over ``workers`` processes."""
     options = grid_options() if options is None else options
-    demos = (dict(source="generated", episodes=setting.demos, seeding="per run")
-             if setting.demos > 0 else dict(source="none", episodes=0))
-    return run_config(fire_config(options["fire"], setting.grid_size),
+    return run_config(grid_fire_config(options["fire"], setting.grid_size),
                       LearnerConfig.for_algo(setting.algo, **options["learner"]),
-                      list(range(seeds)), episodes, demos, checkpoint_every=checkpoint_every,
+                      list(range(seeds)), episodes, DemoSource.generated(setting.demos),
+                      checkpoint_every=checkpoint_every,
                       threads=1, workers=workers, command=None)

@@ -1,6 +1,6 @@
 """The published numbers of Hammond et al., in one place: Tables II–VII.
 
-Each table is one (grid size, demonstration episodes) cell of the protocol: 10 runs of
+Each table is one (grid size, demonstration episodes) pair of the protocol: 10 runs of
 10,000 episodes per learner, and a learner's number is the mean over runs of each run's
 mean return over its last 2500 episodes.
 """
@@ -11,7 +11,7 @@ LABELS = {"q": "Q-Network", "sarsa": "SARSA", "dueling-q": "Dueling Q-Network",
           "dueling-sarsa": "Dueling SARSA"}
 GRID_SIZES = (10, 14)
 DEMOS = (0, 100, 1000)
-SEEDS, EPISODES, LAST = 10, 10000, 2500
+SEEDS, EPISODES_PER_RUN, LAST = 10, 10000, 2500
 """The protocol: runs per setting, episodes per run, the episodes a run is judged on."""
 
 TABLE_NUMBERS = {(10, 0): "II", (10, 100): "III", (10, 1000): "IV",
@@ -50,6 +50,9 @@ the baseline's 80 and 1387). Table VI's Q-network "best" of 169 lies below its o
 of 652; it is kept as printed."""
 
 
-def cells() -> list[tuple[int, int, str]]:
+def settings() -> list[tuple[int, int, str]]:
     """Every (grid size, demonstrations, algorithm) the tables report."""
     return [(n, d, a) for (n, d), means in MEANS.items() for a in means]
+
+
+cells = settings  # its name before "cell" came to mean a benchmark cell (paper/authors.py)

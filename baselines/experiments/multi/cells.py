@@ -5,7 +5,7 @@ A *cell* is (scenario, grid size N, bulldozers k, learner). The benchmark
 k in {1, 2, 4} x N in {14, 20} x the learners, less the cuts the budget made
 (:data:`LEARNERS`: each learner's N, k and cut cells). Each cell runs ``seeds`` seeds.
 
-The rules of a cell (:func:`fire_config`): the scenario's fields on N x N with k
+The rules of a cell (:func:`cell_fire_config`): the scenario's fields on N x N with k
 bulldozers, ``max_cycles = 2 N^2`` (a step limit that no heuristic episode reached: the
 clockwise agent's longest burn-outs are 1.5 N^2 on 14 x 14; a wandering learner's
 episode still ends, and BenchMARL needs a limit), and for the learners the
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from baselines.learning.config import LearnerConfig
 from ffire_marl.config import FireConfig
 
-SCENARIOS: dict[str, dict] = {
+BENCHMARK_SCENARIOS: dict[str, dict] = {
     # wind drives the fire, it spreads diagonally and ignites anywhere: k matters
     "wildland-wind": {"scenario": "wildland", "wind_speed": 3.0, "diagonal_spread": True,
                       "heat_factor": 1.0, "observation_planes": ("non_burnable",)},
@@ -133,8 +133,8 @@ class Protocol:
         return cls(**d)
 
 
-def cells(scenarios=tuple(SCENARIOS), grid_sizes=GRID_SIZES, bulldozers=BULLDOZERS,
-          learners=tuple(LEARNERS)) -> list[Cell]:
+def cells(scenarios=tuple(BENCHMARK_SCENARIOS), grid_sizes=GRID_SIZES,
+          bulldozers=BULLDOZERS, learners=tuple(LEARNERS)) -> list[Cell]:
     """The benchmark's cells (each learner on its own N and k, :data:`LEARNERS`) in the
     order they run: the heuristics first (seconds), then the learners, small N and k
     before large."""
@@ -142,8 +142,9 @@ def cells(scenarios=tuple(SCENARIOS), grid_sizes=GRID_SIZES, bulldozers=BULLDOZE
         if name not in LEARNERS:
             raise ValueError(f"unknown learner {name!r}; choose from {tuple(LEARNERS)}")
     for s in scenarios:
-        if s not in SCENARIOS:
-            raise ValueError(f"unknown scenario {s!r}; choose from {tuple(SCENARIOS)}")
+        if s not in BENCHMARK_SCENARIOS:
+            raise ValueError(f"unknown scenario {s!r}; "
+                             f"choose from {tuple(BENCHMARK_SCENARIOS)}")
     heuristic = [n for n in learners if LEARNERS[n].kind == "heuristic"]
     learned = [n for n in learners if LEARNERS[n].kind != "heuristic"]
     return [Cell(s, n, k, name)
@@ -152,9 +153,9 @@ def cells(scenarios=tuple(SCENARIOS), grid_sizes=GRID_SIZES, bulldozers=BULLDOZE
             if LEARNERS[name].runs_on(s, n, k)]
 
 
-def fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
+def cell_fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
     """The rules of a cell (module docstring), with ``changes`` (``--set``) applied."""
-    fields = dict(SCENARIOS[cell.scenario])
+    fields = dict(BENCHMARK_SCENARIOS[cell.scenario])
     scenario = fields.pop("scenario", "paper")
     learner = LEARNERS[cell.learner]
     if learner.kind != "heuristic" and cell.n_bulldozers > 1:
@@ -178,7 +179,7 @@ def cell_identity(cell: Cell, protocol: Protocol, options: dict) -> dict:
     """What determines a cell's results: its rules, its learner and the protocol
     (``options``: ``{"fire": {...}, "learner": {...}}``, the ``--set`` changes)."""
     learner = LEARNERS[cell.learner]
-    out = dict(cell=dataclasses.asdict(cell), fire_config=fire_config(cell, options["fire"]).to_dict(),
+    out = dict(cell=dataclasses.asdict(cell), fire_config=cell_fire_config(cell, options["fire"]).to_dict(),
                learner=dict(learner.options), protocol=protocol.to_dict())
     if learner.kind == "value":
         out["learner"] = learner_config(cell, options["learner"]).to_dict()

@@ -19,11 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.experiments.benchmark import BENCHMARK_FILE, GIF, RESULT_KIND
-from baselines.experiments.multi import LEARNERS, SCENARIOS, Protocol, cells
-from baselines.experiments.multi_figures import learning_curves, return_vs_k
-from baselines.experiments.report import copy_results
+from baselines.experiments.multi.benchmark import BENCHMARK_FILE, GIF, RESULT_KIND
+from baselines.experiments.multi.cells import BENCHMARK_SCENARIOS, LEARNERS, Protocol, cells
+from baselines.experiments.multi.figures import learning_curves, return_vs_k
+from baselines.experiments.multi.results import read_cell_result
 from baselines.experiments.statistics import seed_stats
+from baselines.experiments.suite import WORK_DIR, copy_results, json_files, results_folder
+from baselines.runs.jobs import wall_times
 
 REPORT = "multi_bulldozer.md"
 GIF_DIR = "gifs"  # in the results folder: the GIFs the report shows
@@ -31,15 +33,11 @@ GIF_DIR = "gifs"  # in the results folder: the GIFs the report shows
 
 def load_cells(root: Path) -> tuple[list[dict], Path]:
     """(the benchmark's cell results, the folder they are in)."""
-    folder = root / "results" if (root / "results").is_dir() else root
+    folder = results_folder(root)
     out = []
-    for p in sorted(folder.glob("*.json")):
-        try:
-            r = json.loads(p.read_text())
-        except ValueError as e:
-            raise ValueError(f"{p}: not a result file ({e})") from None
+    for _, r in json_files(folder):
         if isinstance(r, dict) and r.get("kind") == RESULT_KIND:
-            out.append(r)
+            out.append(read_cell_result(r))
     if not out:
         raise ValueError(f"no benchmark results in {folder} (run `ffire benchmark --out {root}` first)")
     order = {ln: i for i, ln in enumerate(LEARNERS)}
@@ -68,14 +66,14 @@ def cell_row(r: dict) -> str:
             f"| {_num(_mean(r['containment_rate']), '{:.0%}')} "
             f"| {_num(_mean(r['steps_to_containment']))} "
             f"| {_num(_mean(r['death_rate']), '{:.0%}')} "
-            f"| {_num(_mean(r['forest_saved']), '{:.0%}')} | {r['wall_s'] / 60:.1f} |")
+            f"| {_num(_mean(r['undamaged_fraction']), '{:.0%}')} | {r['wall_s'] / 60:.1f} |")
 
 
 def tables(results: list[dict]) -> list[str]:
     head = ["| learner | k | return [95 % CI] | greedy return | contained | steps to containment "
             "| deaths | forest saved | minutes |", "|---|---|---|---|---|---|---|---|---|"]
     lines = []
-    for scenario in SCENARIOS:
+    for scenario in BENCHMARK_SCENARIOS:
         for n in sorted({r["grid_size"] for r in results if r["scenario"] == scenario}):
             rows = [r for r in results if r["scenario"] == scenario and r["grid_size"] == n]
             lines += [f"### {scenario}, {n}×{n}", "", *head, *map(cell_row, rows), ""]
@@ -148,14 +146,14 @@ def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: 
     fire. A GIF comes from the run folder (``settings/<cell>/best.gif``) or, when the
     report is rebuilt from a results folder, from its ``gifs/``."""
     lines = []
-    for scenario in SCENARIOS:
+    for scenario in BENCHMARK_SCENARIOS:
         best = _best_learned(results, scenario)
         if best is None:
             continue
         team = f"{scenario}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
         shown = []
         for name in (best["name"], team):
-            src = next((p for p in (root / "settings" / name / GIF, folder / GIF_DIR / f"{name}.gif")
+            src = next((p for p in (root / WORK_DIR / name / GIF, folder / GIF_DIR / f"{name}.gif")
                         if p.exists()), None)
             if src is None:
                 continue
@@ -184,8 +182,8 @@ def cost(results: list[dict], spec: dict | None, expected: int) -> list[str]:
     lines = [f"{ran}, at "
              f"{total / 3600:.2f} process-hours ({parts}). Each cell is one process of one "
              f"torch thread; its minutes are in the tables."]
-    if spec and spec.get("wall_s_sessions"):
-        w = spec["wall_s_sessions"]
+    w = wall_times(spec) if spec else []
+    if w:
         lines.append(f"Wall time of the `ffire benchmark` invocations: {sum(w) / 3600:.2f} h "
                      f"over {len(w)} invocation(s).")
     return lines
@@ -202,11 +200,12 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     copy_results([r["name"] for r in results], folder, spec_path, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
     lines = _header(protocol) + ["## Headline", "",
-                                 *[x for sc in SCENARIOS for x in headline(results, sc, _headline_n(results, sc))],
+                                 *[x for sc in BENCHMARK_SCENARIOS
+                                   for x in headline(results, sc, _headline_n(results, sc))],
                                  "## Results", "", *tables(results),
                                  "## Does a learner beat the team heuristic?", "",
                                  *beats_team(results), "", "## Figures", ""]
-    for scenario in SCENARIOS:
+    for scenario in BENCHMARK_SCENARIOS:
         if not any(r["scenario"] == scenario for r in results):
             continue
         return_vs_k(results, scenario, figures / f"return_vs_k_{scenario}.png")

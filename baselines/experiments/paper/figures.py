@@ -8,22 +8,14 @@ the clockwise baseline is a horizontal line.
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
 import numpy as np
 
-from baselines.experiments import paper
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from baselines.experiments.paper.published import BASELINE, LABELS
+from baselines.experiments.plotting import pyplot
+from baselines.experiments.summaries import read_returns
 
 
 def _grid_size(run_dir) -> int | None:
@@ -36,13 +28,13 @@ def _grid_size(run_dir) -> int | None:
 
 def fig4(results: dict, path: Path, smooth: int = 2) -> None:
     """Fig. 4: 2 rows (grid sizes) x 3 columns (demonstrations), mean ± sd over seeds."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True)
     for i, n in enumerate((10, 14)):
         base = results.get(f"baseline_N{n}")
         for j, demos in enumerate((0, 100, 1000)):
             ax = axes[i, j]
-            for algo, label in paper.LABELS.items():
+            for algo, label in LABELS.items():
                 r = results.get(f"N{n}_d{demos}_{algo}")
                 if r is None:
                     continue
@@ -75,24 +67,6 @@ def fig4(results: dict, path: Path, smooth: int = 2) -> None:
     plt.close(fig)
 
 
-def read_returns(run_dir) -> tuple[list[int], np.ndarray]:
-    """(seeds, returns (n_seeds, n_episodes)) from ``run_dir/episodes.csv``.
-
-    Seeds with fewer episodes than the others are cut to the common length.
-    """
-    path = Path(run_dir)
-    if path.is_dir():
-        path = path / "episodes.csv"
-    per: dict[int, dict[int, float]] = {}
-    with open(path) as f:
-        for row in csv.DictReader(f):
-            per.setdefault(int(row["seed"]), {})[int(row["episode"])] = float(row["return"])
-    seeds = sorted(per)
-    n = min(len(per[s]) for s in seeds)
-    out = np.array([[per[s][e] for e in range(n)] for s in seeds], dtype=np.float64)
-    return seeds, out
-
-
 def moving_average(x: np.ndarray, k: int) -> np.ndarray:
     """Trailing mean over the last k episodes along the last axis (shorter at the start)."""
     c = np.cumsum(np.concatenate([np.zeros(x.shape[:-1] + (1,)), x], axis=-1), axis=-1)
@@ -106,9 +80,9 @@ def plot_learning_curve(run_dir, out, *, smooth: int = 100, baseline: float | No
                         published: float | None = None, title: str | None = None) -> Path:
     """Mean ± sd over seeds of the smoothed return per episode -> PNG ``out``; the
     baseline line is the paper's for the run's grid size unless ``baseline`` is given."""
-    plt = _pyplot()
+    plt = pyplot()
     if baseline is None:
-        baseline = paper.BASELINE.get(_grid_size(run_dir))
+        baseline = BASELINE.get(_grid_size(run_dir))
     seeds, ret = read_returns(run_dir)
     sm = moving_average(ret, smooth)
     mean, sd = sm.mean(axis=0), sm.std(axis=0, ddof=1) if len(seeds) > 1 else np.zeros(sm.shape[1])
