@@ -3,8 +3,8 @@ in one place from a config and a core (``docs/environment.md``, "Multi-agent API
 
 * :func:`observation_space` -- ``Box(0, high, (C, N, N), int8)`` over
   ``config.plane_names``: high is 1 on a binary plane, 100 on the ``fuel`` percent.
-* :func:`state_space` and :func:`global_state` -- the centralised state over
-  ``config.state_plane_names``: one plane per bulldozer (its cell; zero once it is
+* :func:`state_space`, :func:`global_state` and :func:`global_states` -- the centralised
+  state over ``config.state_plane_names``: one plane per bulldozer (its cell; zero once it is
   dead), burning, dug (encoded as in the observations), the extra observation planes,
   then the continuous ``state_planes`` (temperature, fuel left). It is int8 unless
   continuous planes are asked for, float32 then. The bulldozers' planes show where they
@@ -40,21 +40,26 @@ def state_space(config: FireConfig) -> Box:
     return _box(config, config.state_plane_names, state_dtype(config))
 
 
-def global_state(core: FireCore, b: int = 0) -> np.ndarray:
-    """The centralised state of env ``b`` of ``core``: a fresh array."""
+def global_states(core: FireCore, planes: np.ndarray | None = None) -> np.ndarray:
+    """The centralised state of every env of ``core``, ``(B, S, N, N)``: a fresh array.
+    ``planes``: ``core.observe()`` if the caller has it already."""
     cfg = core.config
     K, maps = core.n_bulldozers, cfg.map_plane_names
     n_extra = len(maps)
-    obs = core.observe()[b, 0]  # the map's planes are the same in every bulldozer's view
-    st = np.zeros(state_space(cfg).shape, state_dtype(cfg))
-    for k in np.flatnonzero(core.alive[b]):
-        x, y = core.pos[b, k]
-        st[k, y, x] = 1
-    st[K:K + 2] = obs[1:3]
+    obs = (core.observe() if planes is None else planes)[:, 0]  # the map is in every view
+    st = np.zeros((core.num_envs,) + state_space(cfg).shape, state_dtype(cfg))
+    b, k = np.nonzero(core.alive)  # a bulldozer's true cell, hidden or not
+    st[b, k, core.pos[b, k, 1], core.pos[b, k, 0]] = 1
+    st[:, K:K + 2] = obs[:, 1:3]
     names = cfg.plane_names
     for i, name in enumerate(maps):  # the agent-id planes are the observer's, not the map's
-        st[K + 2 + i] = obs[names.index(name)]
+        st[:, K + 2 + i] = obs[:, names.index(name)]
     arrays = {"temperature": core.temperature, "fuel_left": core.fuel}
     for i, name in enumerate(cfg.state_planes):
-        st[K + 2 + n_extra + i] = arrays[name][b]
+        st[:, K + 2 + n_extra + i] = arrays[name]
     return st
+
+
+def global_state(core: FireCore, b: int = 0) -> np.ndarray:
+    """The centralised state of env ``b`` of ``core``: a fresh array."""
+    return global_states(core)[b]
