@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "or, with --suite multi, of a benchmark folder"),
     "plot": ("baselines.cli.plot", "the learning curve of an `ffire train` folder as a PNG"),
     "early": ("baselines.cli.early", "early learning beside the authors' logged runs"),
+    "authors": ("baselines.cli.authors", "the authors' logged runs as compact results for the report"),
 }
 
 
