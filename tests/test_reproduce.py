@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 from baselines import cli
+from baselines.experiments.generated import read_block
+from baselines.experiments.paper.authors import load as load_authors
 from baselines.experiments.paper.grid import reproduce
 from baselines.experiments.paper.protocol import Setting, grid, grid_options, setting_config
 from baselines.experiments.paper.published import MEANS as PAPER_MEANS
@@ -472,4 +474,36 @@ def test_the_committed_reports_regenerate_from_the_committed_results(tmp_path, m
     if (committed.parent / NOTES).exists():  # the report links the notes beside it
         (tmp_path / NOTES).write_text("")
     monkeypatch.chdir(DOCS.parent)  # the page names its folder as given
-    assert write_report(Path("docs") / folder, tmp_path).read_text() == committed.read_text()
+    authors = Path("docs/results/authors")
+    assert write_report(Path("docs") / folder, tmp_path, authors).read_text() == committed.read_text()
+
+
+def test_the_readme_summary_is_the_one_ffire_report_writes(tmp_path, monkeypatch):
+    """The README's generated block is what `ffire report docs/results --readme README.md`
+    writes from the committed results and the authors' runs."""
+    readme = DOCS.parent / "README.md"
+    copy = tmp_path / "README.md"
+    copy.write_text(readme.read_text())
+    monkeypatch.chdir(DOCS.parent)
+    assert cli.main(["report", "docs/results", "--docs", str(tmp_path / "docs"),
+                     "--readme", str(copy)]) == 0
+    body = read_block(copy, "reproduction-summary")
+    assert "interval in" in body and "authors' own logged runs" in body
+    assert body == read_block(readme, "reproduction-summary")  # the link is relative alike
+    assert copy.read_text().replace(body, "") == readme.read_text().replace(body, "")
+
+
+def test_the_report_holds_each_setting_against_the_authors_runs(tmp_path):
+    """With the authors' runs, each table has their mean (sd) and our p against them,
+    and a section counts the settings that differ."""
+    authors = DOCS / "results" / "authors"
+    page = write_report(DOCS / "results" / "implementation", tmp_path, authors).read_text()
+    theirs = load_authors(authors)["N10_d1000_dueling-sarsa"]
+    mean, sd = np.mean(theirs["final_mean"]), np.std(theirs["final_mean"], ddof=1)
+    row = next(line for line in page.splitlines()
+               if line.startswith("| Dueling SARSA |") and f"| {mean:.0f} ({sd:.0f}) |" in line)
+    assert "p, ours vs theirs" in page and row
+    assert "## Against the authors' logged runs" in page
+    assert "Of the 12 settings run here that they logged" in page
+    assert "authors' runs" not in write_report(DOCS / "results" / "implementation",
+                                               tmp_path / "plain").read_text()

@@ -6,10 +6,13 @@ multi-bulldozer benchmark's report of a benchmark folder
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 SUITES = ("paper", "multi")
+AUTHORS = Path("docs/results/authors")  # where `ffire authors` writes by default
+SUMMARY_BLOCK = "reproduction-summary"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,17 +22,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'paper' (default): reproduction.md of a reproduce folder; "
                              "'multi': multi_bulldozer.md of a benchmark folder")
     parser.add_argument("--docs", default="docs", help="where the report and figures/ go")
+    parser.add_argument("--authors", metavar="DIR", default=None,
+                        help="paper suite: the authors' logged runs (`ffire authors`'s folder) to "
+                             f"hold every setting against (default {AUTHORS}, when it exists)")
+    parser.add_argument("--readme", metavar="FILE", default=None,
+                        help="paper suite: also rewrite this page's generated block "
+                             f"'{SUMMARY_BLOCK}' (the README's summary), linking the report")
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.suite == "multi":
-        from baselines.experiments.multi.report import write_multi_report as write
-    else:
-        from baselines.experiments.paper.report import write_report as write
     try:
-        out = write(Path(args.dir), Path(args.docs))
+        if args.suite == "multi":
+            from baselines.experiments.multi.report import write_multi_report
+
+            out = write_multi_report(Path(args.dir), Path(args.docs))
+        else:
+            out = _paper(args)
     except ValueError as e:
         print(f"ffire report: error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {out} and its figures in {Path(args.docs) / 'figures'}")
     return 0
+
+
+def _paper(args: argparse.Namespace) -> Path:
+    from baselines.experiments.generated import write_block
+    from baselines.experiments.paper import authors
+    from baselines.experiments.paper.report import load_results, summary_lines, write_report
+
+    folder = Path(args.authors) if args.authors else (AUTHORS if AUTHORS.is_dir() else None)
+    out = write_report(Path(args.dir), Path(args.docs), folder)
+    if args.readme:
+        if folder is None:
+            raise ValueError(f"--readme needs the authors' runs (--authors DIR; {AUTHORS} "
+                             "is missing)")
+        readme = Path(args.readme)
+        page = Path(os.path.relpath(out, readme.parent)).as_posix()
+        write_block(readme, SUMMARY_BLOCK,
+                    summary_lines(load_results(Path(args.dir)), authors.load(folder), page))
+    return out

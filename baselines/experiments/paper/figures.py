@@ -26,26 +26,22 @@ def _grid_size(run_dir) -> int | None:
         return None
 
 
-def fig4(results: dict, path: Path, smooth: int = 2) -> None:
-    """Fig. 4: 2 rows (grid sizes) x 3 columns (demonstrations), mean ± sd over seeds."""
+def fig4(results: dict, path: Path, smooth: int = 2, authors: dict | None = None) -> None:
+    """Fig. 4: 2 rows (grid sizes) x 3 columns (demonstrations), mean ± sd over seeds;
+    with ``authors`` (their logged runs in compact form), theirs dashed beside ours."""
     plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True)
     for i, n in enumerate((10, 14)):
         base = results.get(f"baseline_N{n}")
         for j, demos in enumerate((0, 100, 1000)):
             ax = axes[i, j]
-            for algo, label in LABELS.items():
-                r = results.get(f"N{n}_d{demos}_{algo}")
-                if r is None:
-                    continue
-                c = np.asarray(r["curve"], dtype=np.float64)  # (seeds, blocks) block means
-                if smooth > 1:  # moving average over blocks, as the paper smoothed episodes
-                    k = np.ones(smooth) / smooth
-                    c = np.stack([np.convolve(row, k, mode="valid") for row in c])
-                x = (np.arange(c.shape[1]) + smooth / 2) * r["curve_block"]
-                mu, sd = c.mean(0), c.std(0)
-                ax.plot(x, mu, label=label, lw=1.2)
-                ax.fill_between(x, mu - sd, mu + sd, alpha=0.2)
+            for c, (algo, label) in enumerate(LABELS.items()):
+                name = f"N{n}_d{demos}_{algo}"
+                for r, style, who in ((results.get(name), "-", label),
+                                      ((authors or {}).get(name), "--", f"{label}, authors")):
+                    if r is not None:
+                        _curve(ax, r, smooth, color=f"C{c}", ls=style, label=who,
+                               band=0.2 if style == "-" else 0.08)
             if base:
                 ax.axhline(np.mean(base["final_mean"]), color="k", ls="--", lw=1, label="Baseline")
             ax.set_title(f"{n}×{n}, {demos} demonstration episodes")
@@ -61,10 +57,23 @@ def fig4(results: dict, path: Path, smooth: int = 2) -> None:
             legend.setdefault(label, h)
     if legend:
         fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=5)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.05 if authors is None else 0.09, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _curve(ax, r: dict, smooth: int, *, color: str, ls: str, label: str, band: float) -> None:
+    """One setting's mean ± sd over runs of its block means, smoothed over ``smooth``
+    blocks (as the paper smoothed episodes)."""
+    c = np.asarray(r["curve"], dtype=np.float64)  # (runs, blocks) block means
+    if smooth > 1:
+        k = np.ones(smooth) / smooth
+        c = np.stack([np.convolve(row, k, mode="valid") for row in c])
+    x = (np.arange(c.shape[1]) + smooth / 2) * r["curve_block"]
+    mu, sd = c.mean(0), c.std(0)
+    ax.plot(x, mu, color=color, ls=ls, label=label, lw=1.2 if ls == "-" else 0.9)
+    ax.fill_between(x, mu - sd, mu + sd, color=color, alpha=band, lw=0)
 
 
 def moving_average(x: np.ndarray, k: int) -> np.ndarray:

@@ -9,16 +9,21 @@ Statistics per setting: each seed's mean return over the last ``last`` episodes 
 in the paper); over seeds their mean, standard deviation, best seed and a 95 %
 Student-t confidence interval of the mean
 (:func:`baselines.experiments.statistics.seed_stats`). The paper's published mean gets a
-mark where it falls outside that interval.
+mark where it falls outside that interval. Given the authors' logged runs
+(:mod:`baselines.experiments.paper.authors`), each setting is also held against them:
+their mean and sd over runs, and a two-sided Mann–Whitney U test of our seeds' final
+means against their runs'.
 """
 
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
+from baselines.experiments.paper import authors as authors_runs
 from baselines.experiments.paper import published
 from baselines.experiments.paper.figures import fig4
 from baselines.experiments.paper.protocol import DEFAULT_PRESET, preset_of
@@ -29,6 +34,7 @@ from baselines.runs.jobs import wall_times
 from ffire_marl.config import PRESETS, FireConfig
 
 NOTES = "reproduction_notes.md"  # the hand-written findings, linked when present
+ALPHA = 0.05  # a setting "differs from the authors' runs" below this Mann–Whitney p
 
 # Each option the learners see where our choice can differ from the authors' code (the
 # paper's text, or our default): the config section, the field, the code's value, and
@@ -61,16 +67,21 @@ def _fmt(x: float) -> str:
     return "–" if x != x else f"{x:.0f}"
 
 
-def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
+def table(results: dict, n: int, demos: int,
+          authors: dict | None = None) -> tuple[str, list[str]]:
     """One paper table as Markdown; also the settings whose paper mean is outside our CI.
 
     Columns: our mean over seeds with its 95 % CI beside the paper's mean; the spread
-    over seeds and the best seed (what the CI rests on); then the paper's own
-    "Std. Dev." / "Best Reward" statistics of the mean curve, ours beside theirs.
+    over seeds and the best seed (what the CI rests on); with ``authors`` (their logged
+    runs), their mean (sd) over runs and the Mann–Whitney p of ours against theirs; then
+    the paper's own "Std. Dev." / "Best Reward" statistics of the mean curve, ours beside
+    theirs.
     """
+    theirs_head = ("| authors' runs: mean (sd) | p, ours vs theirs " if authors is not None else "")
     rows = ["| Algorithm | ours: mean | 95 % CI | paper | paper in CI | sd over seeds | best seed "
-            "| curve sd: ours / paper | curve best: ours / paper |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            f"{theirs_head}| curve sd: ours / paper | curve best: ours / paper |",
+            "|---|---|---|---|---|---|---|" + ("---|---|" if authors is not None else "")
+            + "---|---|"]
     outside = []
     paper_curve = published.CURVE_SD_BEST[(n, demos)]
     entries = [("baseline", "Baseline", results.get(f"baseline_N{n}"), published.BASELINE[n])]
@@ -78,8 +89,9 @@ def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
                 for algo, label in published.LABELS.items()]
     for key, label, r, p in entries:
         sd_p, best_p = paper_curve[key]
+        theirs = "" if authors is None else _against_cells(r, authors.get(f"N{n}_d{demos}_{key}"))
         if r is None:
-            rows.append(f"| {label} | not run | | {p} | | | | – / {sd_p} | – / {best_p} |")
+            rows.append(f"| {label} | not run | | {p} | | | {theirs}| – / {sd_p} | – / {best_p} |")
             continue
         s = seed_stats(r["final_mean"])
         inside = s["ci_low"] <= p <= s["ci_high"]
@@ -88,9 +100,32 @@ def table(results: dict, n: int, demos: int) -> tuple[str, list[str]]:
         mean = f"{s['mean']:.1f}" if key == "baseline" else f"{s['mean']:.0f}"
         rows.append(f"| {label} | {mean} | [{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {p} | "
                     f"{'yes' if inside else '**no**'} | {_fmt(s['sd'])} | {s['best']:.0f} | "
+                    f"{theirs}"
                     f"{_fmt(r.get('curve_sd', float('nan')))} / {sd_p} | "
                     f"{_fmt(r.get('curve_best', float('nan')))} / {best_p} |")
     return "\n".join(rows), outside
+
+
+def _against_cells(ours: dict | None, theirs: dict | None) -> str:
+    """The two table cells of the authors' runs: their mean (sd) and our p against them."""
+    if theirs is None:
+        return "– | – | "
+    spread = f"{np.mean(theirs['final_mean']):.0f} ({np.std(theirs['final_mean'], ddof=1):.0f})"
+    if ours is None:
+        return f"{spread} | | "
+    c = authors_runs.against_authors(ours, theirs)
+    return f"{spread} | {c['p']:.3f}{'' if c['p'] >= ALPHA else ' *'} | "
+
+
+def against_authors_counts(results: dict, authors: dict) -> tuple[list[str], list[str]]:
+    """(the settings run that the authors logged, those of them where p < ALPHA)."""
+    compared, differ = [], []
+    for name in (authors_runs.setting_name(*c) for c in published.settings()):
+        if name in results and name in authors:
+            compared.append(name)
+            if authors_runs.against_authors(results[name], authors[name])["p"] < ALPHA:
+                differ.append(name)
+    return compared, differ
 
 
 def headline_claims(results: dict) -> list[str]:
@@ -233,21 +268,25 @@ def cost_lines(results: dict, grid_file: Path) -> list[str]:
     return lines
 
 
-def write_report(root: Path, docs: Path) -> Path:
+def write_report(root: Path, docs: Path, authors_dir: Path | None = None) -> Path:
     """Write ``docs/reproduction.md`` and ``docs/figures/fig4.png`` from the results in
-    ``root`` (named in the report as given)."""
+    ``root`` (named in the report as given); with ``authors_dir`` (``ffire authors``'s
+    folder), every setting beside the authors' logged runs too."""
     root, docs = Path(root), Path(docs)
     results = load_results(root)
+    authors = None if authors_dir is None else authors_runs.load(authors_dir)
     docs.mkdir(parents=True, exist_ok=True)
     src_dir = results_folder(root)
     copy_results(results, src_dir, root / "grid.json", docs / "results")
-    fig4(results, docs / "figures" / "fig4.png")
-    lines = _header(results, root) + ["## Options", "", *options_used(results), "",
-                                      "## Headline claims", "", *headline_claims(results), ""]
-    lines += _tables(results)
+    fig4(results, docs / "figures" / "fig4.png", authors=authors)
+    lines = _header(results, root, authors_dir) + [
+        "## Options", "", *options_used(results), "",
+        "## Headline claims", "", *headline_claims(results), ""]
+    lines += _tables(results, authors)
+    theirs = "; dashed, the authors' logged runs, smoothed alike" if authors else ""
     lines += ["## Fig. 4", "",
-              "Mean ± sd over seeds of 50-episode means, smoothed over 100 episodes; the dashed "
-              "line is the baseline. ![Fig. 4](figures/fig4.png)", ""]
+              "Mean ± sd over seeds of 50-episode means, smoothed over 100 episodes"
+              f"{theirs}; the dashed black line is the baseline. ![Fig. 4](figures/fig4.png)", ""]
     any_r = next(iter(results.values()))
     lines += ["## Learning curves in numbers", "",
               "The mean curve over seeds in blocks of "
@@ -256,13 +295,32 @@ def write_report(root: Path, docs: Path) -> Path:
               "late, so its table entry depends on when the run stops).", "",
               *curve_summary(results), ""]
     lines += _outside(results, docs)
+    if authors is not None:
+        lines += ["", *_against_authors(results, authors)]
     lines += ["", "## Cost", "", *cost_lines(results, root / "grid.json")]
     out = docs / "reproduction.md"
     out.write_text("\n".join(lines) + "\n")
     return out
 
 
-def _header(results: dict, root: Path) -> list[str]:
+def summary_lines(results: dict, authors: dict, page: str) -> list[str]:
+    """The reproduction in a few lines, for the README's generated block: the paper's
+    means inside our intervals, the settings indistinguishable from the authors' runs,
+    the headline claims; ``page``: the link to the full report."""
+    outside = [s for (n, d) in published.TABLE_NUMBERS for s in table(results, n, d)[1]]
+    learners = [r for r in results.values() if r["kind"] == "learner"]
+    compared, differ = against_authors_counts(results, authors)
+    claims = headline_claims(results)
+    held = sum(line.endswith("— holds.") for line in claims)
+    return textwrap.wrap(f"Of the {len(learners)} settings run, the paper's mean lies inside our 95 % "
+            f"interval in {len(learners) - len(outside)}, and {len(compared) - len(differ)} "
+            f"of {len(compared)} are indistinguishable from the authors' own logged runs "
+            f"(two-sided Mann–Whitney p ≥ {ALPHA}); {held} of the {len(claims)} checks of "
+            f"the paper's three headline claims hold on our numbers. The tables, the tests and Fig. 4 with "
+            f"both sets of curves: [{page}]({page}).", width=90)
+
+
+def _header(results: dict, root: Path, authors_dir: Path | None) -> list[str]:
     any_r = next(iter(results.values()))
     learners = [r for r in results.values() if r["kind"] == "learner"]
     seeds = sorted({len(r["final_mean"]) for r in learners}) or [len(any_r["final_mean"])]
@@ -276,12 +334,14 @@ def _header(results: dict, root: Path) -> list[str]:
         f"settings; seeds per setting {seeds}; episodes per run {episodes}; each number is "
         f"a seed's mean return over its last {any_r['last']} episodes, then mean / sd / "
         f"best / 95 % Student-t CI over seeds). Rerun with `ffire reproduce --out "
-        f"DIR{reproduce_command(results)}`, then `ffire report DIR`.",
+        f"DIR{reproduce_command(results)}`, then `ffire report DIR`"
+        + (f" (the authors' logged runs from `{authors_dir}`, which `ffire authors` derives "
+           "from their logs)." if authors_dir is not None else "."),
         "",
     ]
 
 
-def _tables(results: dict) -> list[str]:
+def _tables(results: dict, authors: dict | None) -> list[str]:
     lines = ["## How to read the tables", "",
              "Each table: our mean over seeds (each seed's mean of its last episodes) with "
              "its 95 % Student-t interval beside the paper's mean; the spread over seeds "
@@ -289,9 +349,13 @@ def _tables(results: dict) -> list[str]:
              "ours computed its way: the mean over seeds of each of the last episodes is a "
              "curve, and the paper's \"Std. Dev.\" and \"Best Reward\" are that curve's "
              "standard deviation and maximum (the only reading that fits its baseline rows: "
-             "80 and 1387 on 10×10).", ""]
+             "80 and 1387 on 10×10)."
+             + (" The authors' runs: their mean and sd over their logged runs (each run's "
+                "mean of its last episodes, as ours), and the p-value of a two-sided "
+                f"Mann–Whitney U test of our seeds against their runs (* below {ALPHA})."
+                if authors is not None else ""), ""]
     for (n, demos), num in published.TABLE_NUMBERS.items():
-        md, _ = table(results, n, demos)
+        md, _ = table(results, n, demos, authors)
         lines += [f"## Table {num}: {n}×{n}, {demos} demonstration episodes", "", md, ""]
     return lines
 
@@ -305,4 +369,36 @@ def _outside(results: dict, docs: Path) -> list[str]:
         lines.append("None of the settings run.")
     if (docs / NOTES).exists():
         lines += ["", f"The findings behind each are in [{NOTES}]({NOTES})."]
+    return lines
+
+
+def _against_authors(results: dict, authors: dict) -> list[str]:
+    """How many settings match the authors' runs, what their logs hold, and whether the
+    paper printed their logs' means."""
+    compared, differ = against_authors_counts(results, authors)
+    runs = sorted({r["runs"] for r in authors.values()})
+    missing = authors_runs.missing_settings(authors)
+    printed = [authors_runs.setting_name(n, d, a) for (n, d, a) in published.settings()
+               if authors_runs.setting_name(n, d, a) in authors
+               and not authors_runs.printed_vs_logged(
+                   published.MEANS[(n, d)][a],
+                   float(np.mean(authors[authors_runs.setting_name(n, d, a)]["final_mean"])))]
+    lines = ["## Against the authors' logged runs", "",
+             f"Their logs hold {len(authors)} of the {len(published.settings())} settings, "
+             f"with {' or '.join(map(str, runs))} runs each"
+             + (f"; they lack {', '.join(f'`{m}`' for m in missing)}." if missing else
+                "; none is missing."),
+             "",
+             f"Of the {len(compared)} settings run here that they logged, "
+             f"{len(compared) - len(differ)} are indistinguishable from their runs "
+             f"(p ≥ {ALPHA})"
+             + (": all." if not differ else
+                "; these differ: " + ", ".join(f"`{d}`" for d in differ) + "."),
+             ""]
+    if printed:
+        lines.append("The paper's printed mean is not their logs' mean (decimals dropped) in: "
+                     + ", ".join(f"`{p}`" for p in printed) + ".")
+    else:
+        lines.append("The paper's printed mean is their logs' mean with the decimals dropped "
+                     "in every setting they logged.")
     return lines
