@@ -22,6 +22,7 @@ import numpy as np
 
 from baselines.experiments.paper import published
 from baselines.experiments.paper.early import compare, read_authors_logs
+from baselines.experiments.suite import json_files
 
 FORMAT = "ffire-authors-runs"
 LOG_FOLDERS = {10: "10-sized", 14: "14-sized"}  # grid size -> the folder under their Logs/
@@ -77,11 +78,7 @@ def load(folder) -> dict[str, dict]:
         raise ValueError(f"{folder}: no folder of the authors' runs (derive it with "
                          f"`ffire authors --logs THEIR_REPO/Logs --out {folder}`)")
     out = {}
-    for path in sorted(folder.glob("N*_d*_*.json")):
-        try:
-            r = json.loads(path.read_text())
-        except ValueError as e:
-            raise ValueError(f"{path}: not a file of the authors' runs ({e})") from None
+    for path, r in json_files(folder, "N*_d*_*.json", "a file of the authors' runs"):
         if not isinstance(r, dict) or r.get("format") != FORMAT:
             raise ValueError(f"{path}: not a file of the authors' runs (format "
                              f"{r.get('format') if isinstance(r, dict) else None!r}, "
