@@ -234,7 +234,8 @@ class ForestFireVectorEnv(VectorEnv):
         final_obs_all = self._observe()
         final_info = self._infos(died, mask=done)
         self._core.reset(mask=done)
-        infos = self._infos(np.zeros_like(died))
+        # the grids just reset start afresh; those that play on keep this step's deaths
+        infos = self._infos(died & ~done[:, None])
         final_obs = np.full(self.num_envs, None, dtype=object)
         for j in np.flatnonzero(streams):
             final_obs[j] = final_obs_all[j]

@@ -108,6 +108,31 @@ def test_same_step_keeps_the_final_observation_of_every_bulldozer():
     assert not np.array_equal(infos["final_obs"][0], obs[0])  # obs is the new episode's
 
 
+def test_same_step_keeps_the_deaths_of_the_grids_that_play_on():
+    """A grid that plays on reports its deaths even when another grid ends on the same
+    step (the same-step reset must not wipe them): against a vector env without
+    autoreset, reset by hand."""
+    kw = dict(num_grids=6, n_bulldozers=2, grid_size=7, max_cycles=30)
+    same = ForestFireVectorEnv(autoreset_mode=AutoresetMode.SAME_STEP, **kw)
+    ref = ForestFireVectorEnv(autoreset_mode=AutoresetMode.DISABLED, **kw)
+    same.reset(seed=4)
+    ref.reset(seed=4)
+    rng, seen = np.random.default_rng(0), 0
+    for _ in range(300):
+        a = rng.integers(0, 4, size=12)
+        obs, _, _, _, infos = same.step(a)
+        ref_obs, _, term, trunc, ref_infos = ref.step(a)
+        done = (term | trunc).reshape(6, 2).any(axis=1)
+        on = ~np.repeat(done, 2)
+        np.testing.assert_array_equal(infos["died"][on], ref_infos["died"][on])
+        np.testing.assert_array_equal(infos["died"][~on], False)  # a new episode's first step
+        seen += int(ref_infos["died"][on].any() and done.any())
+        if done.any():
+            ref_obs, _ = ref.reset(options={"reset_mask": done})
+        np.testing.assert_array_equal(obs, ref_obs)
+    assert seen > 0  # the case happened
+
+
 def test_a_dead_bulldozer_is_inert_with_an_all_ones_mask():
     M = 5
     venv = ForestFireVectorEnv(num_envs=1, n_bulldozers=2, autoreset_mode="Disabled")
