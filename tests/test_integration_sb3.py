@@ -2,8 +2,8 @@
 
 ``PPO(seed=s)`` fails on SuperSuit's ``ConcatVecEnv`` (it has no ``seed()``, which SB3's
 ``set_random_seed`` calls through ``VecEnvWrapper.seed``), so the runs here are seeded as
-``examples/sb3_ppo.py`` does: SB3's ``set_random_seed`` plus the inner
-``ConcatVecEnv.reset(seed=s)``, and ``PPO(seed=None)``.
+the SuperSuit recipe in ``examples/sb3_ppo.py``'s docstring says: SB3's
+``set_random_seed`` plus the inner ``ConcatVecEnv.reset(seed=s)``, and ``PPO(seed=None)``.
 """
 
 from __future__ import annotations
