@@ -84,7 +84,7 @@ def old_route(config: dict, copies: int):
 
     from ffire_marl.integrations.benchmarl import ForestFireTask
 
-    task = ForestFireTask.FOREST_FIRE.get_task(config=config)
+    task = ForestFireTask.FOREST_FIRE.get_task(config={**config, "backend": "pettingzoo"})
     env = task.get_env_fun(copies, False, 0, "cpu")()
     return TransformedEnv(env, Compose(*task.get_env_transforms(env)))
 

@@ -1,21 +1,29 @@
 """The forest-fire env as a BenchMARL task (``docs/environment.md``, "Integrations").
 
 ``ForestFireTask.FOREST_FIRE.get_task(config={...})`` gives a task that BenchMARL's
-algorithms (MAPPO, IPPO, QMIX, VDN, ...) train on with their own yaml defaults and no
-code of the user's::
+algorithms (MAPPO, IPPO, QMIX, VDN, ...) train on with no code of the user's::
 
     from benchmarl.algorithms import MappoConfig
-    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.experiment import Experiment
     from benchmarl.models import MlpConfig
     from ffire_marl.integrations.benchmarl import ForestFireTask
+    from ffire_marl.integrations.benchmarl_cpu import cpu_experiment_config
 
     task = ForestFireTask.FOREST_FIRE.get_task(config={"n_bulldozers": 2, "max_cycles": 100})
     Experiment(task, MappoConfig.get_from_yaml(), MlpConfig.get_from_yaml(),
-               MlpConfig.get_from_yaml(), seed=0, config=ExperimentConfig.get_from_yaml()).run()
+               MlpConfig.get_from_yaml(), seed=0, config=cpu_experiment_config()).run()
 
 The config holds keywords of ``forest_fire_v0.parallel_env`` (``FireConfig`` fields or
-``scenario``) and two of the task's own:
+``scenario``) and three of the task's own:
 
+* ``backend``: ``"batched"`` (default) runs the task on ONE batched TorchRL env,
+  :class:`ffire_marl.integrations.torchrl.ForestFireEnv` with ``num_envs`` fires, as
+  VMAS tasks run: BenchMARL sees ``batch_size == (num_envs,)`` and steps it directly,
+  without ``SerialEnv``. ``"pettingzoo"`` runs ``num_envs`` PettingZoo copies through
+  TorchRL's ``PettingZooWrapper`` in a ``SerialEnv`` (the route before the batched env,
+  for comparison: what a learner reads is laid out alike, but collection is many times
+  slower; ``benchmarks/benchmarl_speed.py``). Its infos are float and also hold
+  ``n_burning``, ``houses_burnt`` and ``undamaged_fraction``; the batched env's are bool.
 * ``observation_layout``: ``"flat"`` (default; a float vector per bulldozer for
   BenchMARL's default ``MlpConfig``) or ``"image"`` (float ``(N, N, C)``, channels last,
   as BenchMARL's ``CnnConfig`` reads images). The centralised state is laid out alike.
@@ -25,14 +33,18 @@ The config holds keywords of ``forest_fire_v0.parallel_env`` (``FireConfig`` fie
 What the task fixes, and why:
 
 * ``dead_agents="stay"``: the agent set is constant, a dead bulldozer is inert and the
-  survivors play on until the episode ends (TorchRL's PettingZoo wrapper would otherwise
-  reset the env at the first death or fail on a missing agent).
+  survivors play on until the episode ends (TorchRL's batched tensors need a constant
+  agent set; its PettingZoo wrapper would otherwise reset at the first death).
 * ``max_cycles`` must be set (default 100): BenchMARL's evaluation rollouts need it.
 * The state is ``env.state()``: a plane per bulldozer, so a critic or mixer tells them
   apart.
-* ``num_envs`` copies run in one ``SerialEnv``, copy ``i`` seeded with ``seed + i``
-  (BenchMARL seeds every copy alike and never reseeds them), so BenchMARL's
-  ``parallel_collection`` does not apply. No render during evaluation.
+* Seeding: fire (or copy) ``i`` of an env BenchMARL asks for with ``seed`` plays the
+  episodes of the PettingZoo env seeded ``seed + i``. The batched env does this itself;
+  the PettingZoo route seeds its copies apart (BenchMARL seeds every copy alike).
+  On the PettingZoo route TorchRL's wrapper spends the seeded reset when it wraps a
+  copy, so its episodes start one later than the batched env's: the two backends play
+  different fires for the same seed.
+* No render during evaluation; BenchMARL's ``parallel_collection`` does not apply.
 """
 
 from __future__ import annotations
@@ -48,11 +60,11 @@ from torchrl.envs import (DTypeCastTransform, EnvBase, FlattenObservation, Permu
                           PettingZooWrapper, SerialEnv, Transform)
 
 from ffire_marl import forest_fire_v0
+from ffire_marl.integrations.torchrl import GROUP, LAYOUTS, ForestFireEnv
 
 DEFAULTS: dict[str, Any] = {"grid_size": 10, "n_bulldozers": 2, "max_cycles": 100}
-LAYOUTS = ("flat", "image")
-TASK_KEYS = ("observation_layout", "action_mask")
-GROUP = "bulldozers"  # one group: the bulldozers are alike
+BACKENDS = ("batched", "pettingzoo")
+TASK_KEYS = ("observation_layout", "action_mask", "backend")
 
 
 def env_keywords(config: dict[str, Any]) -> dict[str, Any]:
@@ -66,6 +78,26 @@ def env_keywords(config: dict[str, Any]) -> dict[str, Any]:
                          "evaluation rollouts are step-limited")
     kwargs["dead_agents"] = "stay"
     return kwargs
+
+
+def check_task_keys(config: dict[str, Any]) -> None:
+    """The task's own keys (``backend``, ``observation_layout``, ``action_mask``)."""
+    if config.get("backend", "batched") not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {config['backend']!r}")
+    if config.get("observation_layout", "flat") not in LAYOUTS:
+        raise ValueError(f"observation_layout must be one of {LAYOUTS}, "
+                         f"got {config['observation_layout']!r}")
+    if not isinstance(config.get("action_mask", True), bool):
+        raise ValueError(f"action_mask must be True or False, got {config['action_mask']!r}")
+
+
+def make_batched_env(config: dict[str, Any], num_envs: int, seed: int | None,
+                     device) -> ForestFireEnv:
+    """The batched env (batch size ``(num_envs,)``) of the task config; fire i is seeded
+    ``seed + i``."""
+    return ForestFireEnv(num_envs=num_envs, device=device, seed=seed,
+                         observation_layout=config.get("observation_layout", "flat"),
+                         action_mask=config.get("action_mask", True), **env_keywords(config))
 
 
 class _NoActionMask(BaseParallelWrapper):
@@ -88,7 +120,8 @@ def _without_mask(infos: dict) -> dict:
 
 
 def make_env(config: dict[str, Any], seed: int | None, device) -> EnvBase:
-    """One TorchRL env (batch size ``()``) of the task config."""
+    """One PettingZoo copy of the task config as a TorchRL env (batch size ``()``): the
+    ``"pettingzoo"`` backend's unit."""
     env = forest_fire_v0.parallel_env(**env_keywords(config))
     group_map = {GROUP: list(env.possible_agents)}
     if not config.get("action_mask", True):
@@ -102,16 +135,22 @@ class ForestFireClass(TaskClass):
 
     def __init__(self, name: str, config: dict[str, Any] | None):
         config = {**DEFAULTS, **(config or {})}
-        if config.get("observation_layout", "flat") not in LAYOUTS:
-            raise ValueError(f"observation_layout must be one of {LAYOUTS}, "
-                             f"got {config['observation_layout']!r}")
+        check_task_keys(config)
         probe = forest_fire_v0.parallel_env(**env_keywords(config))  # bad keywords fail here
         self._agents = list(probe.possible_agents)
         super().__init__(name, config)
 
+    @property
+    def backend(self) -> str:
+        """``"batched"`` (one ``ForestFireEnv``) or ``"pettingzoo"`` (copies in a ``SerialEnv``)."""
+        return self.config.get("backend", "batched")
+
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device) -> Callable[[], EnvBase]:
+        """An env of batch size ``(num_envs,)`` either way, so BenchMARL never wraps it."""
         config = copy.deepcopy(self.config)
+        if self.backend == "batched":
+            return lambda: make_batched_env(config, num_envs, seed, device)
         makers = [_maker(config, None if seed is None else seed + i, device)
                   for i in range(num_envs)]
         return lambda: _Copies(num_envs, makers, device=device)
@@ -132,6 +171,8 @@ class ForestFireClass(TaskClass):
         return {GROUP: list(self._agents)}
 
     def get_env_transforms(self, env: EnvBase) -> list[Transform]:
+        if self.backend == "batched":
+            return []  # the batched env gives float32 in the layout asked for
         keys = [(group, "observation") for group in self.group_map(env)] + ["state"]
         shape = FlattenObservation(-3, -1, in_keys=keys)
         if self.config.get("observation_layout", "flat") == "image":

@@ -109,8 +109,11 @@ class GreedyBenchmarlPolicy:
 
 
 def task_config(fire: FireConfig) -> dict:
-    """The shipped task's config for the rules ``fire`` (its fields, flat layout, masked)."""
-    return dict(fire.to_dict(), observation_layout="flat", action_mask=True)
+    """The shipped task's config for the rules ``fire`` (its fields, flat layout, masked),
+    on the PettingZoo route the first edition's rows were trained on (the batched env,
+    the task's default now, starts its episodes one reset earlier)."""
+    return dict(fire.to_dict(), observation_layout="flat", action_mask=True,
+                backend="pettingzoo")
 
 
 def train_seed(fire: FireConfig, algorithm: str, seed: int, frames: int, folder):
