@@ -166,10 +166,11 @@ def _checkpointed(ckpt: Path, mtime_ns: int) -> dict:
     return load_checkpoint(ckpt)["trainer"]
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_resume_after_sigkill_is_identical(tmp_path, workers, start_cli):
+@pytest.mark.parametrize("workers,extra", [(1, []), (2, []), (1, ["--action-mask"])],
+                         ids=["1", "2", "1-masked"])
+def test_resume_after_sigkill_is_identical(tmp_path, workers, extra, start_cli):
     args = ["--algo", "q", "--demos", "2", "--seeds", "2", "--episodes", "60",
-            "--checkpoint-every", "5", "--workers", str(workers), "--no-progress"]
+            "--checkpoint-every", "5", "--workers", str(workers), "--no-progress", *extra]
     full, killed = tmp_path / "full", tmp_path / "killed"
     proc = start_cli("train", *args, "--out", killed)
     try:  # killed a little past the last worker's first checkpoint: rows to cut back

@@ -31,7 +31,9 @@ File format: one ``.npz`` (``np.savez_compressed``) holding the arrays of
 ``config`` (``FireConfig.to_dict()``), ``seed``, ``count`` (episodes), ``transitions``,
 ``n_bulldozers``, ``policy`` and ``keep_deaths``. Files written before team
 demonstrations lack ``agents``, ``episode_steps`` and the last three keys; they are
-single-bulldozer clockwise files and load as such.
+single-bulldozer clockwise files and load as such. Files written before masked learners
+lack ``next_masks`` (the env's action mask at s', which a masked learner bootstraps
+over); they load with ``next_masks=None``.
 """
 
 from __future__ import annotations
@@ -47,13 +49,16 @@ import numpy as np
 from baselines.agents.heuristics import HEURISTICS, make_heuristic
 from baselines.formats import check_header
 from ffire_marl.config import FireConfig
-from ffire_marl.core import FireCore
+from ffire_marl.core import N_ACTIONS, FireCore
 
 FORMAT = "ffire_marl.demos"
 FORMAT_VERSION = 1
 _ARRAYS = ("obs", "actions", "rewards", "next_obs", "next_actions", "dones", "episode_lengths")
 _TEAM_ARRAYS = ("agents", "episode_steps")
 """Arrays added with team demonstrations: optional in a file, derived for k = 1."""
+_MASK_ARRAYS = ("next_masks",)
+"""The env's action masks at s', added for masked learners: optional in a file (files
+written before hold none; a masked run refuses them)."""
 
 
 @dataclass
@@ -70,6 +75,8 @@ class Transitions:
     episode_lengths: np.ndarray  # int64 (n,): transitions per episode, sums to T
     agents: np.ndarray | None = None         # int64 (T,): the bulldozer of each transition
     episode_steps: np.ndarray | None = None  # int64 (n,): env steps per episode
+    next_masks: np.ndarray | None = None     # bool (T, 4): the env's action mask at s'
+    """None in files written before masked learners (``load_demos``)."""
     policy: str = "clockwise"
     """The demonstrator (a :data:`~baselines.agents.heuristics.HEURISTICS` name)."""
     keep_deaths: bool = False
@@ -163,23 +170,26 @@ def _check_counts(n_episodes, max_attempts) -> tuple[int, int]:
 
 
 def _assemble(kept: list[tuple], policy: str, keep_deaths: bool) -> Transitions:
-    """The kept episodes' (obs, actions, rewards, alive, died) buffers as transitions."""
+    """The kept episodes' (obs, actions, rewards, alive, died, masks) buffers as
+    transitions."""
     parts = [_episode_transitions(*episode) for episode in kept]
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     return Transitions(
         **arrays,
         episode_lengths=np.array([len(p["actions"]) for p in parts], np.int64),
-        episode_steps=np.array([len(rew) for _, _, rew, _, _ in kept], np.int64),
+        episode_steps=np.array([len(rew) for _, _, rew, *_ in kept], np.int64),
         policy=policy, keep_deaths=keep_deaths)
 
 
-def _episode_transitions(obs, act, rew, alive, died) -> dict:
+def _episode_transitions(obs, act, rew, alive, died, masks) -> dict:
     """One episode's transitions: n steps of obs (n + 1, k, C, N, N), actions (n + 1, k)
     (row n: the actions from the last state), rewards, alive at the step's start and died
-    (n, k). Boolean indexing by ``alive`` keeps the order step, then bulldozer."""
+    (n, k), the env's action masks (n + 1, k, 4). Boolean indexing by ``alive`` keeps the
+    order step, then bulldozer."""
     k = alive.shape[1]
     return dict(obs=obs[:-1][alive], actions=act[:-1][alive], rewards=rew[alive],
                 next_obs=obs[1:][alive], next_actions=act[1:][alive], dones=died[alive],
+                next_masks=masks[1:][alive].astype(np.bool_),
                 agents=np.broadcast_to(np.arange(k, dtype=np.int64), alive.shape)[alive])
 
 
@@ -207,7 +217,8 @@ class _Collector:
     """Scripted attempts on a batch of B envs, each env's trajectory in its own buffers.
 
     An attempt's outcome is stored by its start order: its (obs, actions, rewards, alive,
-    died) on success, None on failure. The attempts ``0 .. prefix - 1`` are all resolved,
+    died, masks) on success, None on failure. The attempts ``0 .. prefix - 1`` are all
+    resolved,
     and the run stops once they hold ``n_episodes`` successes (or no attempt may start).
     """
 
@@ -223,7 +234,8 @@ class _Collector:
                         act=np.zeros((B, self.L + 1, K), np.int64),
                         rew=np.zeros((B, self.L, K), np.float32),
                         alive=np.zeros((B, self.L, K), np.bool_),  # at the step's start
-                        died=np.zeros((B, self.L, K), np.bool_))
+                        died=np.zeros((B, self.L, K), np.bool_),
+                        mask=np.zeros((B, self.L + 1, K, N_ACTIONS), np.int8))
         self.t = np.zeros(B, np.int64)          # steps so far in each env's episode
         self.active = np.ones(B, np.bool_)      # env runs an attempt
         self.attempt_id = np.arange(B)          # start order of the attempt each env runs
@@ -237,6 +249,7 @@ class _Collector:
         self.core.reset()
         self.obs = self.core.observe()
         self.buf["obs"][:, 0] = self.obs
+        self.buf["mask"][:, 0] = self.core.action_masks()
         while self.prefix_successes < self.n_episodes and self.active.any():
             success, failed = self._step()
             if not (success.any() or failed.any()):
@@ -268,6 +281,7 @@ class _Collector:
         self.t += self.active
         self.obs = core.observe()
         buf["obs"][ar, self.t] = self.obs
+        buf["mask"][ar, self.t] = core.action_masks()
         return self._outcomes(res)
 
     def _outcomes(self, res) -> tuple[np.ndarray, np.ndarray]:
@@ -296,11 +310,12 @@ class _Collector:
             self.prefix += 1
 
     def _episode(self, b: int) -> tuple:
-        """Env b's episode of n steps: copies of its (obs, act) rows 0..n and its
+        """Env b's episode of n steps: copies of its (obs, act, mask) rows 0..n and its
         (rew, alive, died) rows 0..n - 1."""
         n, buf = int(self.t[b]), self.buf
         return (buf["obs"][b, :n + 1].copy(), buf["act"][b, :n + 1].copy(),
-                buf["rew"][b, :n].copy(), buf["alive"][b, :n].copy(), buf["died"][b, :n].copy())
+                buf["rew"][b, :n].copy(), buf["alive"][b, :n].copy(), buf["died"][b, :n].copy(),
+                buf["mask"][b, :n + 1].copy())
 
     def _restart(self, finished: np.ndarray) -> None:
         """New attempts in the finished envs, as many as may still start."""
@@ -316,6 +331,7 @@ class _Collector:
         self.t[mask] = 0
         self.obs = self.core.observe()
         self.buf["obs"][mask, 0] = self.obs[mask]
+        self.buf["mask"][mask, 0] = self.core.action_masks()[mask]
 
 
 # --------------------------------------------------------------------------------------
@@ -339,7 +355,9 @@ def save_demos(path, transitions: Transitions, config: FireConfig, seed: int) ->
         path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as f:  # a file object: np.savez adds no ".npz" to the name
         np.savez_compressed(f, metadata=np.array(json.dumps(meta)),
-                            **{k: getattr(transitions, k) for k in _ARRAYS + _TEAM_ARRAYS})
+                            **{k: getattr(transitions, k) for k in _ARRAYS + _TEAM_ARRAYS},
+                            **{k: getattr(transitions, k) for k in _MASK_ARRAYS
+                               if getattr(transitions, k) is not None})
     return path
 
 
@@ -356,7 +374,7 @@ def _open(path):
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["metadata"][()]))
             arrays = {k: z[k] for k in _ARRAYS}
-            arrays.update({k: z[k] for k in _TEAM_ARRAYS if k in z.files})
+            arrays.update({k: z[k] for k in _TEAM_ARRAYS + _MASK_ARRAYS if k in z.files})
     except (zipfile.BadZipFile, OSError, KeyError, ValueError, EOFError) as e:
         raise ValueError(f"{str(path)!r} is not a readable ffire demonstrations file "
                          f"({type(e).__name__}: {e})") from e
@@ -402,6 +420,7 @@ def _consistent(tr: Transitions, meta: dict, config: FireConfig) -> bool:
     return bool(
         tr.obs.shape == (T, config.n_planes, n, n) and tr.next_obs.shape == tr.obs.shape
         and all(len(getattr(tr, k)) == T for k in ("rewards", "next_actions", "dones", "agents"))
+        and (tr.next_masks is None or tr.next_masks.shape == (T, N_ACTIONS))
         and int(lengths.sum()) == T and meta.get("transitions") == T
         and meta.get("n_bulldozers", K) == K and tr.policy in HEURISTICS
         and steps.shape == lengths.shape and np.all(steps >= 1)

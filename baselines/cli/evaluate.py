@@ -5,6 +5,8 @@ statistics as ``ffire baseline`` for every run, then their mean, spread and 95 %
 over runs and the best run. ``--json`` prints one JSON object instead; ``--gif FILE``
 records one greedy episode of the best (or ``--gif-run``) run, and ``--save-policy FILE``
 writes that run's network as a policy file (``ffire show --checkpoint FILE`` plays it).
+A run trained with ``--action-mask`` is evaluated with the mask too (its greedy action
+is the best allowed move).
 """
 
 from __future__ import annotations
@@ -68,11 +70,14 @@ def main(args: argparse.Namespace) -> int:
                             **next(x for x in per_run if x["seed"] == seed)))))
     cfg = runs.config
     if args.json:
-        print(json.dumps(dict(run_dir=str(args.run_dir), algo=cfg["algo"], episodes=args.episodes,
+        print(json.dumps(dict(run_dir=str(args.run_dir), algo=cfg["algo"],
+                              action_mask=runs.learner.action_mask, episodes=args.episodes,
                               seed=args.seed, runs=[json_safe(x) for x in per_run],
                               over_runs=json_safe(over), gif=gif_info, config=runs.fire.to_dict())))
         return 0
-    print(f"greedy policies of {args.run_dir} ({cfg['algo']}, {DemoSource.from_dict(cfg.get('demos')).episodes} "
+    masked = ", action-masked" if runs.learner.action_mask else ""
+    demos = DemoSource.from_dict(cfg.get('demos')).episodes
+    print(f"greedy policies of {args.run_dir} ({cfg['algo']}{masked}, {demos} "
           f"demos, {cfg['episodes']} training episodes per run)")
     for x in per_run:
         text = format_summary(x, runs.fire, what="greedy policy").splitlines()

@@ -44,7 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "random valid moves, or the shipped trained network")
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
                         help="play a trained network: a policy file or an `ffire train` folder "
-                             "(its first seed); the rules are the network's")
+                             "(its first seed); the rules are the network's, and so is "
+                             "its action mask (used when it was trained with one)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episode and the policy")
     parser.add_argument("--every", type=positive_int, default=10, help="print every k-th frame")
     parser.add_argument("--gif", default="ffire_episode.gif", help="GIF of the episode ('' to skip)")
@@ -87,7 +88,8 @@ def make_env(args: argparse.Namespace):
 def actions_of(policy: str, env, observations, infos, agents, rng, greedy, team):
     if greedy is not None:
         obs = np.stack([observations[a] for a in env.agents])[None]
-        return dict(zip(env.agents, greedy(obs)[0].tolist()))
+        masks = np.stack([infos[a]["action_mask"] for a in env.agents])[None]
+        return dict(zip(env.agents, greedy(obs, masks=masks)[0].tolist()))
     if policy == "team":
         core = env.core
         acts = team(core.observe(), core)[0]

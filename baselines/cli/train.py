@@ -36,7 +36,7 @@ from ffire_marl.config import PRESETS, FireConfig
 
 LEARNER_FLAGS = ("target_update_unit", "target_mode", "epsilon_schedule", "epsilon_lag", "replay_mode",
                  "replay_capacity", "adam_formula", "lr", "gamma", "batch_size",
-                 "target_update", "hidden", "net", "mixer")
+                 "target_update", "hidden", "net", "mixer", "action_mask")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -93,6 +93,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "or 'vdn' (the team's Q is the sum of the bulldozers' Qs, trained on "
                         "joint transitions and the team reward; needs k > 1, "
                         "--reward-sharing team)")
+    g.add_argument("--action-mask", action="store_true", default=None,
+                   help="use the env's action mask: explore and act among the allowed moves, "
+                        "bootstrap from the best allowed one (default off: the paper's "
+                        "learners are unmasked); evaluate/show apply it too")
     # no preset default: --resume must tell a preset given from one not given
     add_config_arguments(parser, preset_default=None)
 

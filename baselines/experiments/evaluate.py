@@ -44,7 +44,8 @@ class TrainedRuns:
         self.net = build_net(lcfg, len(self.seeds), D, self.fire.n_planes)
 
     def policy(self, r: int) -> GreedyPolicy:
-        return GreedyPolicy(self.net.run_q_function(self.params, r))
+        return GreedyPolicy(self.net.run_q_function(self.params, r),
+                            masked=self.learner.action_mask)
 
     def trained_policy(self, r: int, provenance: dict) -> TrainedPolicy:
         """Run r's network alone, for a policy file."""

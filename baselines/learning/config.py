@@ -83,6 +83,11 @@ class LearnerConfig:
     """k bulldozers: 'none', independent learners sharing one net (a transition per
     bulldozer); 'vdn', value decomposition, Q_tot = sum of the living bulldozers' Qs
     trained on joint transitions and the team reward (:func:`mixer_problem`)."""
+    action_mask: bool = False
+    """Use the env's action mask (baselines/learning/masks.py): ε-greedy explores among
+    the allowed moves, the greedy action is the best allowed one and Q-learning's target
+    maximises over the moves allowed in s' (SARSA's a' is drawn among them). Off: the
+    paper's learners, which may walk into fire."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -94,6 +99,8 @@ class LearnerConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not isinstance(self.action_mask, bool):
+            raise ValueError(f"action_mask must be True or False, got {self.action_mask!r}")
         if not isinstance(self.epsilon_lag, int) or isinstance(self.epsilon_lag, bool) \
                 or self.epsilon_lag < 0:
             raise ValueError(f"epsilon_lag must be an integer >= 0, got {self.epsilon_lag!r}")

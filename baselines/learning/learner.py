@@ -23,6 +23,10 @@ every ``target_update`` environment steps):
 * SARSA:      y = r + γ · Q_target(s', a') with a' the action actually taken next;
 * terminal transitions: y = r.
 
+With ``action_mask`` (:mod:`baselines.learning.masks`) Q-learning's max runs over the
+moves allowed in s' (the replay keeps s' mask), and acting takes the best allowed move;
+SARSA's a' is drawn among the allowed moves, so its target reads an allowed move as it is.
+
 Loss (``target_mode``):
 
 * ``"full"`` (default, the implementation): the regression target is the 4-vector
@@ -70,6 +74,7 @@ import torch
 from baselines.learning.adam import StackedAdam
 from baselines.learning.cnn import StackedCNN
 from baselines.learning.config import LearnerConfig
+from baselines.learning.masks import masked_argmax, masked_max
 from baselines.learning.networks import StackedMLP
 from baselines.learning.replay import Batch
 from ffire_marl.core import N_ACTIONS
@@ -120,9 +125,11 @@ class StackedLearner:
         self.target_refreshes = np.zeros(n_runs, np.int64)
 
     # -- acting ----------------------------------------------------------------------------
-    def greedy(self, x: torch.Tensor) -> np.ndarray:
-        """Greedy actions ``(R, B)`` for float inputs ``(R, B, in)`` (first max on ties)."""
-        return self.net.q_values(self.online, x).argmax(dim=2).numpy()
+    def greedy(self, x: torch.Tensor, masks: torch.Tensor | None = None) -> np.ndarray:
+        """Greedy actions ``(R, B)`` for float inputs ``(R, B, in)`` (first max on ties),
+        the best allowed one under action ``masks`` ``(R, B, A)`` when given."""
+        q = self.net.q_values(self.online, x)
+        return (q.argmax(dim=2) if masks is None else masked_argmax(q, masks)).numpy()
 
     # -- learning --------------------------------------------------------------------------
     def td_targets(self, batch: Batch,
@@ -137,14 +144,16 @@ class StackedLearner:
             qt_s, qt_s2 = qt[:, :m], qt[:, m:]
         else:
             qt_s, qt_s2 = None, self.net.q_values(target, batch.s2)
-        boot = self._bootstrap(qt_s2, batch.a2)
+        boot = self._bootstrap(qt_s2, batch.a2, batch.m2)
         y = torch.addcmul(batch.r, batch.nd, boot, value=cfg.gamma)  # nd = 1 - done
         return y, qt_s
 
-    def _bootstrap(self, qt_s2: torch.Tensor, a2: torch.Tensor) -> torch.Tensor:
-        """The target rule on Q_target(s', ·) (R, n, A): max_a' (Q) or the stored a' (SARSA)."""
+    def _bootstrap(self, qt_s2: torch.Tensor, a2: torch.Tensor,
+                   m2: torch.Tensor | None = None) -> torch.Tensor:
+        """The target rule on Q_target(s', ·) (R, n, A): max_a' (Q; over the moves s'
+        mask ``m2`` allows, when given) or the stored a' (SARSA)."""
         if self.config.target_rule == "q":
-            return qt_s2.amax(dim=2)
+            return qt_s2.amax(dim=2) if m2 is None else masked_max(qt_s2, m2)
         return qt_s2.gather(2, a2.unsqueeze(2)).squeeze(2)
 
     def vdn_targets(self, batch: Batch, target: torch.Tensor | None = None) -> torch.Tensor:
@@ -152,7 +161,8 @@ class StackedLearner:
         r + γ (1 − done) Σ_i alive2_i · boot_i, boot_i the target rule on bulldozer i's
         Q_target(o'_i, ·)."""
         target = self.target if target is None else target
-        boot = self._bootstrap(self.net.q_values(target, batch.s2), batch.a2)  # (R, mK)
+        boot = self._bootstrap(self.net.q_values(target, batch.s2), batch.a2,
+                               batch.m2)  # (R, mK)
         team = (boot * batch.alive2).view(-1, batch.size, batch.agents).sum(dim=2)
         return torch.addcmul(batch.r, batch.nd, team, value=self.config.gamma)
 

@@ -27,6 +27,11 @@ next actions, the team's reward and done, and two alive masks (whose step it is;
 still plays in s'). The same sampling draws m joint transitions per run and unpacks
 them into mK per-bulldozer rows.
 
+Action masks (``masks=True``, a masked learner's): every transition also keeps the
+mask of s' (each agent's 4 bits packed into one byte, like the planes), which
+Q-learning's masked target maximises over; a minibatch gathers it by the indices the
+sampling kernel drew, so an unmasked replay draws and stores exactly what it always did.
+
 Randomness: :class:`RunStreams` gives every run its own counter-based stream
 (:mod:`ffire_marl.rng`, one 64-bit state per run), so run r's draws never depend on the others.
 """
@@ -59,6 +64,33 @@ def _eps_greedy_kernel(state, eps, greedy, mask, n_actions, out):
             out[r] = randbelow(state, r, n_actions)
 
 
+@numba.njit(cache=True)
+def _masked_eps_greedy_kernel(state, eps, greedy, mask, allowed, out):
+    """As ``_eps_greedy_kernel``, exploring uniformly among the moves ``allowed[r]``
+    allows (all of them when it allows none); ``greedy`` is already the best allowed."""
+    n_actions = allowed.shape[1]
+    for r in range(state.shape[0]):
+        if not mask[r]:
+            continue
+        if uniform(state, r) > eps[r]:
+            out[r] = greedy[r]
+            continue
+        n = 0
+        for a in range(n_actions):
+            if allowed[r, a]:
+                n += 1
+        if n == 0:
+            out[r] = randbelow(state, r, n_actions)
+            continue
+        j = randbelow(state, r, n)
+        for a in range(n_actions):
+            if allowed[r, a]:
+                if j == 0:
+                    out[r] = a
+                    break
+                j -= 1
+
+
 class RunStreams:
     """One splitmix64 stream per run; ``state`` (R,) uint64 is the whole RNG state."""
 
@@ -66,10 +98,21 @@ class RunStreams:
         self.state = np.array([stream_state(s) for s in seeds], dtype=np.uint64)
 
     def eps_greedy(self, greedy: np.ndarray, eps: np.ndarray, mask: np.ndarray,
-                   out: np.ndarray, n_actions: int = N_ACTIONS) -> np.ndarray:
-        """ε-greedy over runs: ``out[r]`` for runs in ``mask`` (others untouched)."""
-        _eps_greedy_kernel(self.state, np.ascontiguousarray(eps, np.float64),
-                           np.ascontiguousarray(greedy, np.int64), mask, n_actions, out)
+                   out: np.ndarray, n_actions: int = N_ACTIONS,
+                   allowed: np.ndarray | None = None) -> np.ndarray:
+        """ε-greedy over runs: ``out[r]`` for runs in ``mask`` (others untouched); with
+        ``allowed`` (R, n_actions) bool, the action masks, exploring among the allowed
+        moves only (any move in a row that allows none)."""
+        eps = np.ascontiguousarray(eps, np.float64)
+        greedy = np.ascontiguousarray(greedy, np.int64)
+        if allowed is None:
+            _eps_greedy_kernel(self.state, eps, greedy, mask, n_actions, out)
+        else:
+            allowed = np.ascontiguousarray(allowed, np.bool_)
+            if allowed.shape != (len(self.state), n_actions):
+                raise ValueError(f"allowed must be ({len(self.state)}, {n_actions}), got "
+                                 f"{allowed.shape}")
+            _masked_eps_greedy_kernel(self.state, eps, greedy, mask, allowed, out)
         return out
 
 
@@ -146,6 +189,22 @@ def _sample_kernel(state, sizes, starts, mods, mask, m, s_bits, s2_bits, act, re
         _unpack_rows(scratch, out_x, r)
 
 
+@numba.njit(cache=True)
+def _gather_masks_kernel(starts, mods, mask, idx, m2_bits, out):
+    """out[r, q·K + i, a] = bit a of the packed s' mask of agent i of the transition
+    ``idx[r, q]`` drew, for every run in ``mask`` (the slots as in ``_sample_kernel``)."""
+    K, A = m2_bits.shape[2], out.shape[2]
+    for r in range(idx.shape[0]):
+        if not mask[r]:
+            continue
+        for q in range(idx.shape[1]):
+            slot = (starts[r] + idx[r, q]) % mods[r]
+            for i in range(K):
+                b = m2_bits[r, slot, i]
+                for a in range(A):
+                    out[r, q * K + i, a] = (b >> (7 - a)) & 1 == 1
+
+
 _NO_MASK = np.zeros((0, 0, 1), np.bool_)
 _NO_MASK_OUT = np.zeros((0, 0), np.float32)
 
@@ -162,10 +221,12 @@ class StackedReplay:
     reward and one done for the team, and two alive masks, ``alive`` (the agents whose
     step it is) and ``alive2`` (those still playing in s'). ``agents=1`` is the
     per-bulldozer buffer, with no agent axis and no masks.
+
+    ``masks=True`` keeps the action mask of s' too (``m2``, one packed byte per agent).
     """
 
     def __init__(self, n_runs: int, obs_dim: int, capacity: int = 20000,
-                 mode: str = "implementation", agents: int = 1):
+                 mode: str = "implementation", agents: int = 1, masks: bool = False):
         if mode not in REPLAY_MODES:
             raise ValueError(f"replay mode must be one of {REPLAY_MODES}, got {mode!r}")
         if capacity < 1:
@@ -174,6 +235,7 @@ class StackedReplay:
             raise ValueError(f"agents must be >= 1, got {agents}")
         self.n_runs, self.obs_dim, self.capacity, self.mode = n_runs, obs_dim, capacity, mode
         self.agents = int(agents)
+        self.masks = bool(masks)
         self.n_bytes = (obs_dim + 7) // 8
         self.unbounded = np.zeros(n_runs, np.bool_)  # set by prefill (implementation mode)
         self.count = np.zeros(n_runs, np.int64)      # transitions ever added
@@ -187,7 +249,8 @@ class StackedReplay:
     @property
     def _KEYS(self) -> tuple[str, ...]:
         keys = ("s", "s2", "a", "r", "a2", "done")
-        return keys + ("alive", "alive2") if self.joint else keys
+        keys += ("alive", "alive2") if self.joint else ()
+        return keys + ("m2",) if self.masks else keys
 
     def _alloc(self, slots: int) -> None:
         R, nb = self.n_runs, self.n_bytes
@@ -201,12 +264,16 @@ class StackedReplay:
         if self.joint:
             self.alive = np.zeros((R, slots, *per), np.bool_)
             self.alive2 = np.zeros((R, slots, *per), np.bool_)
+        if self.masks:  # s' mask, bit-packed: one byte per agent
+            self.m2 = np.zeros((R, slots, *per), np.uint8)
         # the sampling kernel's layout, an agent axis always: views, cut once per storage
         K = self.agents
         self._kernel_arrays = (self.s.reshape(R, slots, K, nb), self.s2.reshape(R, slots, K, nb),
                                self.a.reshape(R, slots, K), self.r, self.a2.reshape(R, slots, K),
                                self.done) + ((self.alive, self.alive2) if self.joint
                                              else (_NO_MASK, _NO_MASK))
+        if self.masks:
+            self._m2_kernel = self.m2.reshape(R, slots, K)
 
     @property
     def slots(self) -> int:
@@ -244,6 +311,18 @@ class StackedReplay:
         """``n`` transitions' observations as (n, obs_dim), or (n, K, obs_dim) joint."""
         return np.asarray(obs).reshape((n, self.agents, -1) if self.joint else (n, -1))
 
+    @staticmethod
+    def pack_masks(masks: np.ndarray) -> np.ndarray:
+        """(..., 4) action masks -> (...,) one byte each (bit 7 - a: move a allowed)."""
+        return np.packbits(np.asarray(masks).astype(np.bool_, copy=False), axis=-1)[..., 0]
+
+    def _next_masks(self, next_masks) -> tuple:
+        """The s' masks a masked replay needs (and an unmasked one refuses)."""
+        if self.masks != (next_masks is not None):
+            raise ValueError("a masked replay (masks=True) stores the action mask of s' with "
+                             "every transition, an unmasked one none")
+        return () if next_masks is None else (np.asarray(next_masks),)
+
     def _masks(self, alive, alive2) -> tuple:
         """The alive masks a joint buffer needs (and a per-bulldozer one refuses)."""
         if self.joint != (alive is not None and alive2 is not None):
@@ -252,9 +331,10 @@ class StackedReplay:
         return () if alive is None else (np.asarray(alive), np.asarray(alive2))
 
     def prefill(self, run: int, obs, actions, rewards, next_obs, next_actions, dones,
-                alive=None, alive2=None) -> None:
+                alive=None, alive2=None, next_masks=None) -> None:
         """Put demonstration transitions into run ``run``'s (empty) buffer (joint ones,
-        with their masks, for ``agents`` > 1).
+        with their masks, for ``agents`` > 1; with ``next_masks`` (T, [K,] 4), the s'
+        action masks of a masked replay).
 
         In ``implementation`` mode the run's buffer becomes unbounded (the authors'
         ``deque()`` without ``maxlen``); in ``bounded`` mode only the newest
@@ -262,7 +342,7 @@ class StackedReplay:
         """
         if self.count[run] != 0:
             raise ValueError(f"run {run}: prefill needs an empty buffer")
-        masks = self._masks(alive, alive2)
+        masks = self._masks(alive, alive2) + self._next_masks(next_masks)
         T = len(actions)
         if T == 0:
             return
@@ -281,15 +361,22 @@ class StackedReplay:
         values = (obs, next_obs, actions, rewards, next_actions, dones) + masks
         for key, v in zip(self._KEYS, values):
             v = np.asarray(v)[sl]
-            getattr(self, key)[run, :n] = self.pack(v) if key in ("s", "s2") else v
+            if key in ("s", "s2"):
+                v = self.pack(v)
+            elif key == "m2":
+                v = self.pack_masks(v)
+            getattr(self, key)[run, :n] = v
         self.count[run] = n
 
     def add(self, mask: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
             next_obs: np.ndarray, next_actions: np.ndarray, dones: np.ndarray,
-            alive: np.ndarray | None = None, alive2: np.ndarray | None = None) -> None:
+            alive: np.ndarray | None = None, alive2: np.ndarray | None = None,
+            next_masks: np.ndarray | None = None) -> None:
         """One transition for every run in ``mask``; arrays have a leading run axis R
-        (joint: observations (R, K, ...), actions and masks (R, K), reward and done (R,))."""
+        (joint: observations (R, K, ...), actions and masks (R, K), reward and done (R,);
+        ``next_masks`` (R, [K,] 4), a masked replay's)."""
         masks = self._masks(alive, alive2)
+        nm = self._next_masks(next_masks)
         runs = np.flatnonzero(mask)
         if len(runs) == 0:
             return
@@ -300,7 +387,7 @@ class StackedReplay:
         values = (self.pack(self._rows(obs[runs], len(runs))),
                   self.pack(self._rows(next_obs[runs], len(runs))),
                   actions[runs], rewards[runs], next_actions[runs], dones[runs])
-        values += tuple(m[runs] for m in masks)
+        values += tuple(m[runs] for m in masks) + tuple(self.pack_masks(m[runs]) for m in nm)
         for key, v in zip(self._KEYS, values):
             getattr(self, key)[runs, slot] = v
         self.count[runs] += 1
@@ -319,6 +406,12 @@ class StackedReplay:
         _sample_kernel(streams.state, sizes, self._starts(), self._mods(), mask, batch.size,
                        *self._kernel_arrays, batch.x_np, batch.a_np, batch.r_np, batch.a2_np,
                        batch.nd_np, *out_masks, batch.idx)
+        if self.masks != (batch.m2 is not None):
+            raise ValueError("a masked replay needs a masked batch (Batch(masks=True)), and "
+                             "an unmasked one an unmasked batch")
+        if self.masks:
+            _gather_masks_kernel(self._starts(), self._mods(), mask, batch.idx,
+                                 self._m2_kernel, batch.m2_np)
 
     # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -327,6 +420,8 @@ class StackedReplay:
                  unbounded=self.unbounded.copy(), count=self.count.copy(), slots=self.slots)
         if self.joint:  # (per-bulldozer states stay as they were)
             d["agents"] = self.agents
+        if self.masks:  # (unmasked states stay as they were)
+            d["masks"] = True
         for k in self._KEYS:
             d[k] = getattr(self, k)[:, :used].copy()
         return d
@@ -340,6 +435,11 @@ class StackedReplay:
         if int(d.get("agents", 1)) != self.agents:
             raise ValueError(f"replay state was saved with {int(d.get('agents', 1))} agent(s) "
                              f"per transition, this replay has {self.agents} (another mixer)")
+        if bool(d.get("masks", False)) != self.masks:
+            have = "with" if d.get("masks", False) else "without"
+            raise ValueError(f"replay state was saved {have} action masks, this replay "
+                             f"{'keeps' if self.masks else 'keeps no'} masks (another "
+                             "action_mask)")
 
     def load_state_dict(self, d: dict) -> None:
         self.check_state(d)
@@ -366,6 +466,7 @@ class BatchRows:
     agents: int = 1
     alive: torch.Tensor | None = None
     alive2: torch.Tensor | None = None
+    m2: torch.Tensor | None = None
 
 
 class Batch:
@@ -378,9 +479,12 @@ class Batch:
     ``(R, 2mK, obs_dim)``, agent j of transition q at row q·K + j of ``s`` (and of
     ``s2``), ``a``, ``a2`` and the alive masks ``alive``/``alive2`` (float 0/1) are
     ``(R, mK)`` in the same order, ``r`` and ``nd`` ``(R, m)``, the team's.
+
+    ``masks=True``: ``m2`` ``(R, mK, 4)`` bool, the action masks of s' (None otherwise).
     """
 
-    def __init__(self, n_runs: int, size: int, obs_dim: int, agents: int = 1):
+    def __init__(self, n_runs: int, size: int, obs_dim: int, agents: int = 1,
+                 masks: bool = False):
         self.size, self.agents = size, int(agents)
         rows = size * self.agents
         self.x_np = np.zeros((n_runs, 2 * rows, obs_dim), np.float32)
@@ -402,6 +506,10 @@ class Batch:
             self.alive2_np = np.zeros((n_runs, rows), np.float32)
             self.alive = torch.from_numpy(self.alive_np)
             self.alive2 = torch.from_numpy(self.alive2_np)
+        self.m2_np = self.m2 = None
+        if masks:
+            self.m2_np = np.zeros((n_runs, rows, N_ACTIONS), np.bool_)
+            self.m2 = torch.from_numpy(self.m2_np)
 
     def rows(self, lo: int, hi: int) -> "Batch | BatchRows":
         """Runs ``[lo, hi)`` of this batch (the batch itself when that is all of it)."""
@@ -410,4 +518,5 @@ class Batch:
         sl = slice(lo, hi)
         masks = (None, None) if self.alive is None else (self.alive[sl], self.alive2[sl])
         return BatchRows(self.size, self.x[sl], self.s[sl], self.s2[sl], self.a[sl], self.r[sl],
-                         self.a2[sl], self.nd[sl], self.agents, *masks)
+                         self.a2[sl], self.nd[sl], self.agents, *masks,
+                         None if self.m2 is None else self.m2[sl])

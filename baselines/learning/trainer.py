@@ -34,6 +34,12 @@ and the learner regresses the sum of the living bulldozers' Qs on the team's tar
 (:mod:`baselines.learning.learner`). Team demonstrations are regrouped into joint
 transitions (:func:`joint_demos`).
 
+Action masks (``action_mask``, :mod:`baselines.learning.masks`): the env's
+``info["action_mask"]`` of every state is kept beside its observation; acting (ε-greedy,
+a' for SARSA) takes allowed moves only, and each transition stores the mask of s' for
+Q-learning's target; demonstrations record the env's mask of s' with each transition
+(``Transitions.next_masks``). Off, nothing of this runs.
+
 Demonstrations: with ``--demos K`` each run generates its own K successful scripted
 episodes (``baselines.agents.demos.generate_demos``, seeded from the run seed), as the
 authors' runs each collected their own; ``--demos-file F`` loads one file and prefills
@@ -61,6 +67,7 @@ from baselines.agents.demos import generate_demos
 from baselines.agents.rollout import RunningEpisodes, team_reward
 from baselines.learning.config import LearnerConfig, mixer_problem
 from baselines.learning.learner import StackedLearner
+from baselines.learning.masks import allowed_moves
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS
@@ -125,15 +132,16 @@ class Trainer:
         self.D = C * N * N
         self.sarsa = learner.target_rule == "sarsa"
         self.vdn = learner.mixer == "vdn"
+        self.masked = learner.action_mask
         agents = k if self.vdn else 1  # VDN: joint transitions of the k bulldozers
 
         self.learner = StackedLearner(learner, R, self.D,
                                       init_seeds=[stream_words(s, Stream.INIT) for s in self.seeds],
                                       n_planes=C)
         self.replay = StackedReplay(R, self.D, learner.replay_capacity, learner.replay_mode,
-                                    agents=agents)
+                                    agents=agents, masks=self.masked)
         self.streams = RunStreams([stream_words(s, Stream.AGENT) for s in self.seeds])
-        self.batch = Batch(R, learner.batch_size, self.D, agents=agents)
+        self.batch = Batch(R, learner.batch_size, self.D, agents=agents, masks=self.masked)
         self._prefill(demos, demo_policy)
 
         self.iteration = 0
@@ -147,6 +155,7 @@ class Trainer:
         self._obs = np.zeros((R, k, C, N, N), np.int8)
         self._a2 = np.zeros((R, k), np.int64)
         self._x = torch.zeros(R, k, self.D)
+        self._mask = np.ones((R, k, N_ACTIONS), np.bool_)  # the action masks of _obs
 
     def _prefill(self, demos, policy: str | None) -> None:
         self.demo_transitions = np.zeros(self.R, np.int64)
@@ -167,32 +176,62 @@ class Trainer:
         if self.vdn:
             j = joint_demos(tr, self.k)
             self.replay.prefill(r, j.obs, j.actions, j.rewards, j.next_obs, j.next_actions,
-                                j.dones, j.alive, j.alive2)
+                                j.dones, j.alive, j.alive2, next_masks=self._demo_masks(j))
             self.demo_transitions[r] = len(j.actions)
             return
         self.replay.prefill(r, tr.obs, tr.actions, tr.rewards, tr.next_obs, tr.next_actions,
-                            tr.dones)
+                            tr.dones, next_masks=self._demo_masks(tr))
         self.demo_transitions[r] = len(tr.actions)
 
+    def _demo_masks(self, tr) -> np.ndarray | None:
+        """The env's s' action masks of demonstrations (a masked run's only)."""
+        if not self.masked:
+            return None
+        if tr.next_masks is None:
+            raise TrainerError("action_mask=True needs demonstrations that recorded the "
+                               "env's action masks; these were written before masked "
+                               "learners (regenerate them with `ffire demos`)")
+        return tr.next_masks
+
+    def _info_masks(self, info: dict) -> np.ndarray | None:
+        """The env's action masks (R, k, A) bool from ``info`` (a masked run's only)."""
+        if not self.masked:
+            return None
+        if "action_mask" not in info:
+            raise TrainerError("action_mask=True needs the env's info['action_mask']; "
+                               f"{type(self.env).__name__} gives none")
+        return np.asarray(info["action_mask"]).astype(np.bool_).reshape(self._mask.shape)
+
     # -- acting ----------------------------------------------------------------------------
-    def _select(self, obs: np.ndarray, mask: np.ndarray, out: np.ndarray) -> np.ndarray:
+    def _select(self, obs: np.ndarray, mask: np.ndarray, out: np.ndarray,
+                action_masks: np.ndarray | None = None) -> np.ndarray:
         """ε-greedy actions of the bulldozers in ``mask`` (R, k) for observations ``obs``
         (R, k, C, N, N): one forward pass, then each run's stream draws bulldozer by
-        bulldozer."""
+        bulldozer; with ``action_masks`` (R, k, A), among the allowed moves only."""
         self._x.copy_(torch.from_numpy(obs.reshape(self.R, self.k, self.D)))
-        greedy = self.learner.greedy(self._x)
+        allowed = None if action_masks is None else allowed_moves(action_masks)
+        greedy = self.learner.greedy(self._x, None if allowed is None
+                                     else torch.from_numpy(allowed))
         eps = self.lcfg.epsilon(self.episodes_done)
         for i in range(self.k):
             col = np.ascontiguousarray(out[:, i])
             self.streams.eps_greedy(np.ascontiguousarray(greedy[:, i]), eps,
-                                    np.ascontiguousarray(mask[:, i]), col, N_ACTIONS)
+                                    np.ascontiguousarray(mask[:, i]), col, N_ACTIONS,
+                                    None if allowed is None else allowed[:, i])
             out[:, i] = col
         return out
 
+    @property
+    def _masks_now(self) -> np.ndarray | None:
+        """The action masks of the current observations (None: unmasked)."""
+        return self._mask if self.masked else None
+
     def start(self) -> None:
-        obs, _ = self.env.reset(seed=[stream_seed(s, Stream.ENV) for s in self.seeds])
+        obs, info = self.env.reset(seed=[stream_seed(s, Stream.ENV) for s in self.seeds])
         self._obs[:] = obs.reshape(self._obs.shape)
-        self._select(self._obs, self.active[:, None] & self.alive, self.act)
+        if self.masked:
+            self._mask[:] = self._info_masks(info)
+        self._select(self._obs, self.active[:, None] & self.alive, self.act, self._masks_now)
         self.started = True
 
     @property
@@ -216,7 +255,7 @@ class Trainer:
         a2 = self._a2
         a2[:] = 0
         if self.sarsa:  # a' is chosen now (before this step's update), as the authors did
-            self._select(out.next_obs, acting & ~out.final, a2)
+            self._select(out.next_obs, acting & ~out.final, a2, out.next_masks)
         self._store(active, acting, out, a2)
         self._train(active)
         ended = self._end_episodes(active, out)
@@ -233,11 +272,13 @@ class Trainer:
         if self.vdn:
             reward = out.rewards[np.arange(self.R), acting.argmax(axis=1)]
             self.replay.add(active, self._obs, self.act, reward, out.next_obs, a2,
-                            out.terminated, acting, acting & ~out.final)
+                            out.terminated, acting, acting & ~out.final,
+                            next_masks=out.next_masks)
             return
         for i in range(self.k):
             self.replay.add(acting[:, i], self._obs[:, i], self.act[:, i], out.rewards[:, i],
-                            out.next_obs[:, i], a2[:, i], out.final[:, i])
+                            out.next_obs[:, i], a2[:, i], out.final[:, i],
+                            next_masks=None if out.next_masks is None else out.next_masks[:, i])
 
     def _env_step(self) -> "EnvStep":
         R, k = self.R, self.k
@@ -252,7 +293,8 @@ class Trainer:
         return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rew.astype(np.float32),
                        team_reward=team_reward(rew, self.alive),
                        died=died, alive=alive, final=died | terminated[:, None],
-                       terminated=terminated, done=terminated | truncated, contained=contained)
+                       terminated=terminated, done=terminated | truncated, contained=contained,
+                       next_masks=self._info_masks(info))
 
     def _train(self, active: np.ndarray) -> None:
         cfg = self.lcfg
@@ -275,6 +317,8 @@ class Trainer:
                   int(self.episode.length[r]), bool(self.episode.died[r]), bool(out.contained[r]))
                  for r in ended_runs]
         self._obs, self.alive = out.next_obs.copy(), out.alive.copy()
+        if self.masked:
+            self._mask[:] = out.next_masks
         if len(ended_runs):
             self.episodes_done[ended_runs] += 1
             self.episode.clear(ended_runs)
@@ -286,17 +330,19 @@ class Trainer:
         # every ended episode is reset, a finished run's too: a vector env without
         # autoreset must not step a finished sub-env (a finished run's play is not stored)
         if out.done.any():
-            obs, _ = self.env.reset(options={"reset_mask": out.done.copy()})
+            obs, info = self.env.reset(options={"reset_mask": out.done.copy()})
             self._obs[out.done] = obs.reshape(self._obs.shape)[out.done]
+            if self.masked:
+                self._mask[out.done] = self._info_masks(info)[out.done]
             self.alive[out.done] = True
         reset = out.done & self.active
         playing = self.active[:, None] & self.alive
         if self.sarsa:
             self.act[:] = self._a2
             if reset.any():
-                self._select(self._obs, reset[:, None] & self.alive, self.act)
+                self._select(self._obs, reset[:, None] & self.alive, self.act, self._masks_now)
         else:
-            self._select(self._obs, playing, self.act)
+            self._select(self._obs, playing, self.act, self._masks_now)
         return ended
 
     # -- state -----------------------------------------------------------------------------
@@ -304,7 +350,9 @@ class Trainer:
         if not hasattr(self.env, "state_dict"):
             raise TrainerError(f"{type(self.env).__name__} has no state_dict(): a run on it "
                                "cannot be checkpointed")
+        masks = dict(action_masks=self._mask.copy()) if self.masked else {}
         return dict(
+            **masks,
             seeds=list(self.seeds), episodes=self.episodes, iteration=self.iteration,
             started=self.started, updates=self.updates,
             episodes_done=self.episodes_done.copy(), env_steps=self.env_steps.copy(),
@@ -339,6 +387,8 @@ class Trainer:
         self.episode.ret[:], self.episode.length[:], self.episode.died[:] = (
             d["ep_return"], d["ep_len"], d["ep_died"])
         self._obs[:] = d["obs"]
+        if self.masked:
+            self._mask[:] = d["action_masks"]
         self.replay.load_state_dict(d["replay"])
         self.streams.state[:] = d["streams"]
         try:  # states before the vector env held the core's state alone
@@ -360,6 +410,7 @@ class EnvStep:
     terminated: np.ndarray   # (R,) the episode terminated (fire out or every bulldozer dead)
     done: np.ndarray         # (R,) the episode ended (terminated or truncated)
     contained: np.ndarray    # (R,) the containment reward has been paid
+    next_masks: np.ndarray | None = None  # (R, k, A) bool: next_obs's action masks (masked)
 
 
 def check_env(env, n_runs: int) -> int:
@@ -395,6 +446,7 @@ class JointDemos:
     dones: np.ndarray         # (S,) bool: every bulldozer of the step died on it
     alive: np.ndarray         # (S, k) bool: the bulldozers whose step it is
     alive2: np.ndarray        # (S, k) bool: those of them that did not die on it
+    next_masks: np.ndarray | None = None  # (S, k, 4) bool: the env's masks at s' (if kept)
 
 
 def joint_demos(tr, k: int) -> JointDemos:
@@ -431,7 +483,8 @@ def joint_demos(tr, k: int) -> JointDemos:
     return JointDemos(obs=place(tr.obs), actions=place(np.asarray(tr.actions, np.int64)),
                       rewards=rewards[firsts], next_obs=place(tr.next_obs),
                       next_actions=place(np.asarray(tr.next_actions, np.int64)),
-                      dones=~alive2.any(axis=1), alive=alive, alive2=alive2)
+                      dones=~alive2.any(axis=1), alive=alive, alive2=alive2,
+                      next_masks=None if tr.next_masks is None else place(tr.next_masks))
 
 
 def _scatter(lead: tuple, step: np.ndarray, agents: np.ndarray, values) -> np.ndarray:

@@ -5,7 +5,9 @@ policy file holds only what playing needs: one ``torch.save`` dict (``weights_on
 safe) with ``format``/``format_version``, the run's ``fire_config`` and ``learner``
 config, the seed, the network's flat parameters ``online`` (1, P) and ``provenance``
 (the commands that made it and the return it was measured at). ``ffire evaluate DIR
---save-policy F`` writes one; ``ffire show --checkpoint F`` plays it.
+--save-policy F`` writes one; ``ffire show --checkpoint F`` plays it. The policy applies the action mask when its
+learner was trained with one (``LearnerConfig.action_mask``; a file written before the
+option existed has none and plays unmasked).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ class TrainedPolicy:
         if tuple(self.online.shape) != (1, net.n_params):
             raise LearnerStateError(f"the policy's parameters have shape {tuple(self.online.shape)}, "
                                     f"its {self.learner.net} needs (1, {net.n_params})")
-        return GreedyPolicy(net.run_q_function(self.online, 0))
+        return GreedyPolicy(net.run_q_function(self.online, 0), masked=self.learner.action_mask)
 
 
 def save_policy(path, policy: TrainedPolicy) -> Path:
