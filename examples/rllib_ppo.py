@@ -5,11 +5,18 @@ sampling runs in the driver (no remote env runners) and the batches are small, s
 numbers show that training runs, not that it has converged.
 
     python examples/rllib_ppo.py --iterations 2 --seed 0
+
+Two runs with the same ``--seed`` print the same lines (on the same machine and library
+versions): the script runs itself with ``PYTHONHASHSEED`` fixed, because RLlib orders a
+multi-agent episode's agents by their string hashes (see ``ffire_marl.integrations.rllib``).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import os
+import sys
 import time
 
 import ray
@@ -24,6 +31,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--iterations", type=int, default=2, help="training iterations (default 2)")
     p.add_argument("--seed", type=int, default=0, help="seed of RLlib and the env (default 0)")
     return p.parse_args(argv)
+
+
+def rerun_with_fixed_hash_seed() -> None:
+    """Replace this process by the same command with ``PYTHONHASHSEED`` set to
+    :data:`rllib.HASH_SEED`, unless it already is: Python reads the variable only at start-up."""
+    if os.environ.get("PYTHONHASHSEED") != rllib.HASH_SEED:
+        env = {**os.environ, "PYTHONHASHSEED": rllib.HASH_SEED}
+        os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], env)
 
 
 def build(seed: int):
@@ -47,6 +62,17 @@ def episode_stats(result: dict) -> tuple[float, float, int]:
             int(runners.get("num_episodes", 0)))
 
 
+def weights_digest(algo) -> str:
+    """The first 16 hex digits of a SHA-256 over the shared policy's weights: equal runs
+    print equal digests."""
+    state = algo.get_module(rllib.SHARED_POLICY).get_state()
+    digest = hashlib.sha256()
+    for name in sorted(state):
+        digest.update(name.encode())
+        digest.update(state[name].tobytes())
+    return digest.hexdigest()[:16]
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -57,6 +83,7 @@ def main(argv: list[str] | None = None) -> None:
                 ret, length, n = episode_stats(algo.train())
                 print(f"iteration {i}: episode_return_mean={ret:.1f} "
                       f"episode_len_mean={length:.1f} episodes={n}", flush=True)
+            print(f"policy weights digest: {weights_digest(algo)}")
         finally:
             algo.stop()
     finally:
@@ -64,6 +91,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
+    rerun_with_fixed_hash_seed()
     t0 = time.perf_counter()
     main()
     print(f"done in {time.perf_counter() - t0:.0f} s")

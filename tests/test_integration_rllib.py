@@ -1,19 +1,35 @@
 """The RLlib integration (``ffire_marl.integrations.rllib``): the registered env keeps a
-constant agent set, ``dead_agents="remove"`` is refused, and one PPO iteration trains.
+constant agent set, ``dead_agents="remove"`` is refused, one PPO iteration trains, and
+two runs of ``examples/rllib_ppo.py`` with the same seed are equal.
 
 Skipped unless ``ray[rllib]`` (with torch) is installed: plain ``ray`` ships the
-``ray.rllib`` package without its dependencies, so importing it fails there."""
+``ray.rllib`` package without its dependencies, so importing it fails there. CI runs this
+file in a venv of its own with ``FFIRE_MARL_REQUIRE_RLLIB=1``, where a failed import is
+an error instead of a skip."""
 
 from __future__ import annotations
 
+import importlib
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-pytest.importorskip("ray.rllib")
-pytest.importorskip("ray.rllib.algorithms.ppo")  # pulls in RLlib's dependencies (dm-tree, ...)
-pytest.importorskip("torch")
+
+def _import_or_skip(name: str) -> None:
+    if os.environ.get("FFIRE_MARL_REQUIRE_RLLIB") == "1":
+        importlib.import_module(name)  # the RLlib venv: it must be there
+    else:
+        pytest.importorskip(name)
+
+
+_import_or_skip("ray.rllib")
+_import_or_skip("ray.rllib.algorithms.ppo")  # pulls in RLlib's dependencies (dm-tree, ...)
+_import_or_skip("torch")
 
 import ray  # noqa: E402
 from ray.tune.registry import ENV_CREATOR, _global_registry  # noqa: E402
@@ -105,3 +121,42 @@ def test_one_ppo_iteration_trains_the_shared_policy(ray_session):
     assert sorted(runners["agent_episode_returns_mean"]) == AGENTS  # both map to one module
     assert list(runners["module_episode_returns_mean"]) == [rllib.SHARED_POLICY]
     assert math.isfinite(result["learners"][rllib.SHARED_POLICY]["total_loss"])
+
+
+ROOT = Path(__file__).resolve().parents[1]
+# two PYTHONHASHSEED values under which a set of the two agent IDs iterates in opposite orders
+OPPOSITE_HASH_SEEDS = ("1", "5")
+
+AGENT_ORDER = """
+from ray.rllib.connectors.connector_v2 import ConnectorV2
+from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
+episode = MultiAgentEpisode(agent_module_ids={"bulldozer_0": "shared", "bulldozer_1": "shared"})
+episode.add_env_reset(observations={"bulldozer_0": 0, "bulldozer_1": 0}, infos={})
+print(*(e.agent_id for e in ConnectorV2.single_agent_episode_iterator([episode])))
+"""
+
+
+def _python(args: list[str], hash_seed: str) -> str:
+    """stdout of ``python *args`` in the repository root, with ``PYTHONHASHSEED=hash_seed``."""
+    env = {**os.environ, "PYTHONHASHSEED": hash_seed}
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, check=True, timeout=600).stdout
+
+
+def test_rllib_batches_the_agents_in_the_order_of_their_string_hashes():
+    """The cause of unequal runs: RLlib's connectors put each agent's observation into the
+    shared module's batch in the iteration order of a set of agent IDs, which follows the
+    process's hash seed; so the same seeds sample actions for the bulldozers in another order."""
+    orders = {_python(["-c", AGENT_ORDER], h).strip() for h in OPPOSITE_HASH_SEEDS}
+    assert orders == {"bulldozer_0 bulldozer_1", "bulldozer_1 bulldozer_0"}
+
+
+def test_the_example_gives_equal_runs_for_one_seed_whatever_the_hash_seed():
+    """``examples/rllib_ppo.py`` reruns itself with ``PYTHONHASHSEED=HASH_SEED``: started
+    under the two opposite hash seeds above, it prints the same returns and weights."""
+    args = ["examples/rllib_ppo.py", "--iterations", "1", "--seed", "3"]
+    runs = [[line for line in _python(args, h).splitlines() if not line.startswith("done in")]
+            for h in OPPOSITE_HASH_SEEDS]
+    assert runs[0][0].startswith("iteration 1: episode_return_mean=")
+    assert runs[0][-1].startswith("policy weights digest: ")
+    assert runs[0] == runs[1]

@@ -33,6 +33,17 @@ Why the pieces are as they are:
   bulldozers (with ``reward_sharing="team"`` each gets the team reward while it lives, 0
   once dead), averaged over the last ``metrics_num_episodes_for_smoothing`` (100) episodes;
   ``agent_episode_returns_mean`` gives each bulldozer's.
+* Reproducibility: ``.debugging(seed=s)`` seeds ``random``, NumPy and torch in each env
+  runner (``s`` plus the runner's index) and the env at its first reset, yet two runs with
+  the same ``s`` still differ unless ``PYTHONHASHSEED`` is fixed. RLlib iterates a
+  multi-agent episode's agent IDs as a ``set`` (``MultiAgentEpisode.agent_ids``,
+  ``get_agents_that_stepped``), and a set of strings iterates in the order of their
+  hashes, which Python salts at random in each process. That order is the row order of
+  the shared module's batch, so it decides which bulldozer gets which sampled action and
+  how the learner's minibatches fall. Start Python with ``PYTHONHASHSEED`` set, e.g.
+  ``PYTHONHASHSEED=0 python train.py`` (``examples/rllib_ppo.py`` reruns itself with
+  :data:`HASH_SEED`); remote env runners started by a local ``ray.init()`` inherit it
+  from the driver (on a cluster, set it where the workers start).
 
 Example::
 
@@ -55,9 +66,11 @@ from ray.tune.registry import register_env
 
 from ffire_marl import forest_fire_v0
 
-__all__ = ["SHARED_POLICY", "env_creator", "ppo_config", "register"]
+__all__ = ["HASH_SEED", "SHARED_POLICY", "env_creator", "ppo_config", "register"]
 
 SHARED_POLICY = "shared"
+# PYTHONHASHSEED for reproducible runs: RLlib orders the agents by their string hashes
+HASH_SEED = "0"
 
 
 def _env_kwargs(env_config: Mapping[str, Any] | None) -> dict[str, Any]:
