@@ -504,6 +504,8 @@ def test_the_report_holds_each_setting_against_the_authors_runs(tmp_path):
                if line.startswith("| Dueling SARSA |") and f"| {mean:.0f} ({sd:.0f}) |" in line)
     assert "p, ours vs theirs" in page and row
     assert "## Against the authors' logged runs" in page
-    assert "Of the 12 settings run here that they logged" in page
+    run = [r for r in load_results(DOCS / "results" / "implementation").values()
+           if r["kind"] == "learner"]
+    assert f"Of the {len(run)} settings run here that they logged" in page
     assert "authors' runs" not in write_report(DOCS / "results" / "implementation",
                                                tmp_path / "plain").read_text()
