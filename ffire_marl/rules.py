@@ -679,13 +679,19 @@ def observe_kernel(state, rules, out):
 @numba.njit(**KERNEL)
 def action_mask_kernel(state, rules, out):
     """out[b, k, a] = 1 where bulldozer k of env b lives and :func:`move_allowed` allows
-    move a (``docs/environment.md``, "Action mask")."""
+    move a; a living bulldozer boxed in, with no move allowed, may take any
+    (``docs/environment.md``, "Action mask")."""
     s, p = State(*state), Rules(*rules)
     pos, alive = s.pos, s.alive
     for b in range(pos.shape[0]):
         cell_b, kind_b = s.cell[b], s.kind[b]
         for k in range(pos.shape[1]):
+            n_allowed = 0
             for a in range(N_ACTIONS):
                 x, y = move_target(pos[b, k, 0], pos[b, k, 1], a)
                 ok = alive[b, k] and move_allowed(cell_b, kind_b, p.traversable, x, y)
                 out[b, k, a] = 1 if ok else 0
+                n_allowed += ok
+            if alive[b, k] and n_allowed == 0:  # no move is safe: a mask must allow one
+                for a in range(N_ACTIONS):
+                    out[b, k, a] = 1

@@ -535,6 +535,18 @@ def test_the_mask_forbids_off_grid_fire_water_and_houses_but_not_rock():
     assert core.action_masks()[0, 1].tolist() == [0, 0, 0, 0]
 
 
+def test_a_boxed_in_bulldozer_may_take_any_move():
+    """In the corner (0, 0), east and south burning: no move is safe, so the mask allows
+    every move (masked sampling needs one); a dead bulldozer's stays all zeros."""
+    core = make_core(starts=((0, 0), (8, 8)), burning=((1, 0), (0, 1)))
+    assert core.action_masks()[0].tolist() == [[1, 1, 1, 1], [1, 1, 1, 1]]
+    core.cell[0, 0, 1] = GRASS  # east is free again: only east
+    assert core.action_masks()[0, 0].tolist() == [0, 0, 1, 0]
+    core.cell[0, 0, 1] = BURNING
+    core.alive[0, 0] = False
+    assert core.action_masks()[0, 0].tolist() == [0, 0, 0, 0]
+
+
 def test_the_containment_test_for_one_fire_of_several():
     from ffire_marl.rules import fire_enclosed, search_buffers
 

@@ -16,7 +16,7 @@ MOVES = np.array([(0, -1), (0, 1), (1, 0), (-1, 0)])  # N, S, E, W as (dx, dy)
 
 def expected_masks(core: FireCore) -> np.ndarray:
     """docs/environment.md, "Action mask", by hand: alive, and the target cell on the
-    grid, enterable and not burning."""
+    grid, enterable and not burning; a living bulldozer with no such move, any."""
     B, K, N = core.num_envs, core.n_bulldozers, core.grid_size
     out = np.zeros((B, K, 4), np.int8)
     for b in range(B):
@@ -26,6 +26,8 @@ def expected_masks(core: FireCore) -> np.ndarray:
                 out[b, k, a] = (core.alive[b, k] and 0 <= x < N and 0 <= y < N
                                 and ENTERABLE[core.kind[b, y, x]]
                                 and core.cell[b, y, x] != BURNING)
+            if core.alive[b, k] and not out[b, k].any():
+                out[b, k] = 1
     return out
 
 
