@@ -181,7 +181,8 @@ def test_bulldozers_cannot_enter_water_or_houses_but_drive_over_rock():
                      hide_after_offgrid_move=True)
     core = FireCore(cfg, num_envs=1, seed=0)
     core.reset(starts=np.zeros((1, 1, 2), np.int64))
-    np.testing.assert_array_equal(core.action_masks()[0, 0], [0, 0, 0, 0])  # N, S, E, W all shut
+    # N, S, E, W all shut: boxed in, the mask allows any move (docs/environment.md)
+    np.testing.assert_array_equal(core.action_masks()[0, 0], [1, 1, 1, 1])
     core.step(np.array([[E_]]))
     assert core.pos[0, 0].tolist() == [0, 0] and core.hidden[0, 0]  # a failed move
     core.reset(starts=np.array([[[2, 1]]]))
