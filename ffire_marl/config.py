@@ -39,6 +39,11 @@ EXTRA_PLANES = ("non_burnable", "house", "burnt", "fuel", "agent_id")
 ``agent_id`` is k planes, ``agent_0 .. agent_{k-1}``: all ones on the observer's own."""
 STATE_PLANES = ("temperature", "fuel_left")
 """Continuous planes a centralised state may add (``state_planes``): float32 values."""
+OBSERVATION_VIEWS = ("global", "egocentric")
+"""How a bulldozer's planes are laid out (``observation_view``): the grid as it is, or
+re-centred on the bulldozer (``docs/environment.md``, "Observation view")."""
+OUTSIDE_PLANE = "outside"
+"""The egocentric view's last plane: 1 on the view's cells that lie outside the grid."""
 
 # cell kinds: code -> (name, burnable, traversable, fuel, ignition threshold, heat
 # potential); grass takes the config's own fuel, threshold and heat potential
@@ -158,6 +163,13 @@ class FireConfig:
     state_planes: tuple[str, ...] = ()
     """Continuous planes after the centralised state's others: 'temperature', 'fuel_left'
     (each cell's value, as float32; the state is then float32 throughout)."""
+    observation_view: str = "global"
+    """'global': the planes of the whole grid, as the paper has them; 'egocentric': each
+    bulldozer's planes re-centred on its own cell, plus an 'outside' plane
+    (``docs/environment.md``, "Observation view"). The state stays global."""
+    view_radius: int | None = None
+    """Egocentric view only: r >= 1 crops the view to (2r + 1) x (2r + 1) cells around the
+    bulldozer; None shows the whole grid from every cell, r = N − 1 ("Observation view")."""
 
     def __post_init__(self) -> None:
         if self.terrain_map is not None and not isinstance(self.terrain_map, tuple):
@@ -165,6 +177,8 @@ class FireConfig:
         for name in ("start_radii", "observation_planes", "state_planes"):
             if isinstance(getattr(self, name), (list, np.ndarray)):
                 object.__setattr__(self, name, tuple(getattr(self, name)))
+        if isinstance(self.view_radius, np.integer):  # a plain int, as JSON writes it
+            object.__setattr__(self, "view_radius", int(self.view_radius))
         self.validate()
 
     # -- derived ---------------------------------------------------------------------
@@ -189,8 +203,26 @@ class FireConfig:
 
     @property
     def n_planes(self) -> int:
-        """Observation planes: self, burning, dug (+ other bulldozers when k > 1), extras."""
+        """Observation planes: self, burning, dug (+ other bulldozers when k > 1), extras
+        (+ ``outside`` in the egocentric view)."""
         return len(self.plane_names)
+
+    @property
+    def view_size(self) -> int:
+        """The side of an observation's planes: N in the global view, 2r + 1 in the
+        egocentric one (r = ``view_radius``, N − 1 when it is None)."""
+        if self.observation_view == "global":
+            return self.grid_size
+        r = self.grid_size - 1 if self.view_radius is None else self.view_radius
+        return 2 * r + 1
+
+    @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        """One bulldozer's observation, (planes, rows, columns): (C, N, N) in the global
+        view, (C + 1, 2r + 1, 2r + 1) in the egocentric one. Every adapter's space and
+        every buffer of observations takes its shape from here."""
+        V = self.view_size
+        return (self.n_planes, V, V)
 
     @property
     def extra_plane_names(self) -> tuple[str, ...]:
@@ -202,10 +234,19 @@ class FireConfig:
         return out
 
     @property
-    def plane_names(self) -> tuple[str, ...]:
-        """The observation's planes, in order."""
+    def global_plane_names(self) -> tuple[str, ...]:
+        """The planes of the global view, in order: what the simulator draws on the grid
+        before an egocentric view re-centres it."""
         own = ("self", "burning", "dug") + (("others",) if self.n_bulldozers > 1 else ())
         return own + self.extra_plane_names
+
+    @property
+    def plane_names(self) -> tuple[str, ...]:
+        """The observation's planes, in order: the global view's, then ``outside`` in
+        the egocentric view."""
+        if self.observation_view == "egocentric":
+            return self.global_plane_names + (OUTSIDE_PLANE,)
+        return self.global_plane_names
 
     @property
     def map_plane_names(self) -> tuple[str, ...]:
@@ -287,6 +328,7 @@ class FireConfig:
         _check_sizes(self)
         _check_fire(self)
         _check_choices(self)
+        _check_view(self)
         _check_rings(self)
         _check_map(self)
 
@@ -346,6 +388,20 @@ def _check_choices(c: FireConfig) -> None:
         if not isinstance(planes, tuple) or any(p not in allowed for p in planes) \
                 or len(set(planes)) != len(planes):
             raise ValueError(f"{name} must be distinct names from {allowed}, got {planes!r}")
+
+
+def _check_view(c: FireConfig) -> None:
+    if c.observation_view not in OBSERVATION_VIEWS:
+        raise ValueError(f"observation_view must be one of {OBSERVATION_VIEWS}, "
+                         f"got {c.observation_view!r}")
+    r = c.view_radius
+    if r is None:
+        return
+    if not _is_int(r) or r < 1:
+        raise ValueError(f"view_radius must be None or an integer >= 1, got {r!r}")
+    if c.observation_view != "egocentric":
+        raise ValueError(f"view_radius={r} crops the egocentric view only; give "
+                         f"observation_view='egocentric' or leave view_radius None")
 
 
 def _check_rings(c: FireConfig) -> None:

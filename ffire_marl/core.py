@@ -26,6 +26,7 @@ from ffire_marl.rules import (ACTION_DELTAS, BEARINGS, BLOCKED, BURNABLE, BURNIN
                               X_AGENT_0, Outcome, Rules, Scratch, State, action_mask_kernel,
                               observe_kernel, reset_kernel, step_kernel)
 from ffire_marl.terrain import TERRAIN_CODES, lattice_size
+from ffire_marl.views import recentre_kernel
 
 __all__ = ["ACTION_DELTAS", "BLOCKED", "BURNING", "BURNT", "DUG", "EAST", "GRASS", "N_ACTIONS",
            "NORTH", "PLANE_BURNING", "PLANE_DUG", "PLANE_OTHERS", "PLANE_SELF", "SOUTH", "WEST",
@@ -138,6 +139,7 @@ class FireCore:
         B, N, K, F = int(num_envs), config.grid_size, config.n_bulldozers, config.n_fires
         self.num_envs, self.grid_size, self.n_bulldozers, self.n_fires = B, N, K, F
         self._config, self._rules = config, tuple(_rules(config))
+        self._set_shapes()
         grid = lambda dtype: np.zeros((B, N, N), dtype)  # noqa: E731
         self.cell, self.kind = grid(np.int8), grid(np.int8)
         self.temperature, self.fuel, self.fuel0 = grid(np.float64), grid(np.float64), grid(np.float64)
@@ -184,7 +186,16 @@ class FireCore:
             raise ValueError("a core's grid_size, n_bulldozers and n_fires cannot change")
         self._config = config
         self._rules = tuple(_rules(config))
+        self._set_shapes()
         self._forget_searches()  # a kept escape may not hold under other rules
+
+    def _set_shapes(self) -> None:
+        """The shapes of the observations and of the global planes under the config."""
+        cfg, B, K, N = self._config, self.num_envs, self.n_bulldozers, self.grid_size
+        self._obs_shape = (B, K) + cfg.observation_shape
+        self._grid_shape = (B, K, len(cfg.global_plane_names), N, N)
+        self._radius = (cfg.view_size - 1) // 2
+        self._grid_planes: np.ndarray | None = None  # the egocentric view's global planes
 
     def _forget_searches(self) -> None:
         self._scratch.stamp[:] = 0  # visit marks must lie below the search generation
@@ -306,11 +317,34 @@ class FireCore:
 
     # -- views -------------------------------------------------------------------------
     def observe(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Observation planes, shape (B, k, C, N, N) int8 (C = 3, or 4 when k > 1)."""
-        B, K, N, C = self.num_envs, self.n_bulldozers, self.grid_size, self.config.n_planes
-        if out is None:
-            out = np.empty((B, K, C, N, N), np.int8)
+        """Observations, shape (B, k) + ``config.observation_shape``, int8: the global
+        planes (C, N, N) (C = 3, or 4 when k > 1, + extras), or with
+        ``observation_view="egocentric"`` those re-centred on each bulldozer
+        (:mod:`ffire_marl.views`)."""
+        if self._config.observation_view == "global":
+            return self.observe_global(out)
+        out = self._out(out, self._obs_shape)
+        if self._grid_planes is None:
+            self._grid_planes = np.empty(self._grid_shape, np.int8)
+        observe_kernel(self._state, self._rules, self._grid_planes)
+        recentre_kernel(self._grid_planes, self.pos, self._radius, out)
+        return out
+
+    def observe_global(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The global view's planes, (B, k, C, N, N) int8 over ``config.global_plane_names``,
+        whatever ``observation_view`` is (the centralised state reads its map from them)."""
+        out = self._out(out, self._grid_shape)
         observe_kernel(self._state, self._rules, out)
+        return out
+
+    @staticmethod
+    def _out(out: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+        """``out``, checked to be an int8 array of ``shape``, or a new one."""
+        if out is None:
+            return np.empty(shape, np.int8)
+        if out.shape != shape or out.dtype != np.int8:
+            raise ValueError(f"out: expected an int8 array of shape {shape}, got "
+                             f"{out.dtype} {out.shape}")
         return out
 
     def action_masks(self, out: np.ndarray | None = None) -> np.ndarray:

@@ -12,6 +12,7 @@
 | Action Shape         | ()                                                           |
 | Action Values        | Discrete(4)                                                  |
 | Observation Shape    | (3, N, N) for k = 1, (4, N, N) for k > 1, + extra planes     |
+| Observation Shape    | egocentric view: (C + 1, 2r + 1, 2r + 1)                     |
 | Observation Values   | {0, 1} (int8); the ``fuel`` plane 0..100                     |
 | State Shape          | (k + 2, N, N) + extra planes + state planes                  |
 | State Values         | {0, 1} (int8); ``fuel`` 0..100; float32 with state planes    |
@@ -52,7 +53,8 @@ accepted; ``bool``, floats (even ``1.0``), strings and arrays of other shapes ra
 
 ## Observation Space
 
-``Box(0, 1, (C, N, N), int8)`` per bulldozer, in the paper's plane order:
+``Box(0, 1, (C, N, N), int8)`` per bulldozer (``config.observation_shape``), in the
+paper's plane order:
 
 | plane | content |
 |-------|---------|
@@ -65,7 +67,10 @@ Then one plane per name of ``observation_planes`` (``non_burnable``, ``house``,
 ``burnt``, ``fuel``: percent of the cell's starting fuel; ``agent_id``: k planes, the
 observer's own all ones). ``env.plane_names`` lists the
 planes in order. Flattened, the paper's k = 1 observation has 3N² inputs (300 for
-N = 10). ``state()`` is the centralised view (``env.state_space``,
+N = 10). With ``observation_view="egocentric"`` each bulldozer's planes are re-centred
+on its own cell, with an ``outside`` plane last, shape ``(C + 1, 2r + 1, 2r + 1)``
+(``view_radius`` r; N − 1 when None): see ``docs/environment.md``, "Observation view".
+``state()`` is the centralised view (``env.state_space``,
 ``env.state_plane_names``): one plane per bulldozer in ``possible_agents`` order (its
 true cell; zero once dead), burning, dug, the extra planes, then ``state_planes``
 (``temperature``, ``fuel_left``: float32).
@@ -116,7 +121,7 @@ forest_fire_v0.parallel_env(grid_size=10, n_bulldozers=1, max_cycles=None, rende
     contained_reward=1000.0, death_reward=-1000.0, burnout_reward=1000.0, step_reward=-1.0,
     wind_speed=0.0, wind_direction=0.0, diagonal_spread=False, terrain="uniform",
     terrain_map=None, ignition="center", n_fires=1, house_reward=0.0,
-    observation_planes=(), state_planes=())
+    observation_planes=(), state_planes=(), observation_view="global", view_radius=None)
 # a named scenario, with overrides:
 forest_fire_v0.parallel_env(scenario="wildland", grid_size=32, n_bulldozers=4)
 # or, equivalently, with a prepared rule set (a preset, say):
@@ -158,6 +163,9 @@ observations until its next move onto the grid, as the authors' code drew it.
 `ignition`, `n_fires`, `house_reward`, `observation_planes`: richer fires
 (``docs/environment.md``); `scenario`: ``"paper"``, ``"windy"``, ``"wildland"`` or
 ``"village"``, a named set of them.
+
+`observation_view`, `view_radius`: ``"global"`` (default) or ``"egocentric"`` (each
+bulldozer's planes centred on it, cropped to radius r when given; see Observation Space).
 
 ``reset(seed=None, options=None)``: ``seed`` seeds the start-cell stream (the same seed
 gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
@@ -221,7 +229,7 @@ class ForestFireParallelEnv(ParallelEnv):
         self.dead_agents = check_dead_agents(dead_agents)
         self.config = cfg
         self._core = FireCore(cfg, num_envs=1)
-        N, K, C = cfg.grid_size, cfg.n_bulldozers, cfg.n_planes
+        K = cfg.n_bulldozers
         self.possible_agents = [f"bulldozer_{k}" for k in range(K)]
         self.agent_name_mapping = {a: k for k, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
@@ -377,7 +385,7 @@ class ForestFireParallelEnv(ParallelEnv):
 
     def _observe(self, agents: list[str], died: np.ndarray | None):
         """Observations and infos for ``agents`` from fresh core arrays (never reused)."""
-        obs = self._core.observe()[0]  # (K, C, N, N), a new array every call
+        obs = self._core.observe()[0]  # (K,) + observation_shape, a new array every call
         batch = batch_info(self._core, died)
         if self.dead_agents == "stay":
             make_dead_inert(batch)

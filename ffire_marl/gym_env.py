@@ -23,7 +23,9 @@ rule; see ``docs/environment.md`` and :mod:`ffire_marl.forest_fire_v0` for the r
 
 ``Box(0, 1, (3, N, N), int8)``: planes (bulldozer, burning, dug), indexed ``[plane, y, x]``,
 then one per name of ``observation_planes`` (the ``fuel`` plane is 0..100);
-``env.plane_names`` lists them.
+``env.plane_names`` lists them. With ``observation_view="egocentric"`` the planes are
+re-centred on the bulldozer, with an ``outside`` plane last
+(``config.observation_shape``; ``docs/environment.md``, "Observation view").
 
 ## Rewards
 
@@ -117,7 +119,6 @@ class ForestFireEnv(gymnasium.Env):
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = cfg
         self._core = FireCore(cfg, num_envs=1)
-        N = cfg.grid_size
         self.observation_space = observation_space(cfg)
         self.plane_names = list(cfg.plane_names)
         self.action_space = Discrete(N_ACTIONS)

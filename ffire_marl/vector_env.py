@@ -25,8 +25,9 @@ k = 1).
 ## Spaces
 
 ``single_action_space`` is ``Discrete(4)`` (0 = N, 1 = S, 2 = E, 3 = W);
-``single_observation_space`` one bulldozer's ``Box(0, high, (C, N, N), int8)``
-(``plane_names``), as in :mod:`ffire_marl.forest_fire_v0`.
+``single_observation_space`` one bulldozer's ``Box(0, high, config.observation_shape,
+int8)`` (``plane_names``; (C, N, N) in the global view), as in
+:mod:`ffire_marl.forest_fire_v0`.
 
 ## Rewards, deaths and episode end
 
@@ -122,13 +123,12 @@ class ForestFireVectorEnv(VectorEnv):
         self.n_agents = k = cfg.n_bulldozers
         self.num_envs = B * k
         self._core = FireCore(cfg, num_envs=B)
-        N = cfg.grid_size
         self.single_observation_space = observation_space(cfg)
         self.plane_names = list(cfg.plane_names)
         self.single_action_space = Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, B * k)
         self.action_space = batch_space(self.single_action_space, B * k)
-        self._obs_shape = (B * k, cfg.n_planes, N, N)
+        self._obs_shape = (B * k,) + cfg.observation_shape
         self._autoreset = np.zeros(B, np.bool_)  # grids to reset on the next step
         self._has_reset = False
 

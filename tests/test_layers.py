@@ -18,7 +18,7 @@ PACKAGES = ("ffire_marl", "baselines")
 LAYERS = [
     ("ffire_marl.rng", "ffire_marl.config"),
     ("ffire_marl.terrain",),
-    ("ffire_marl.rules",),
+    ("ffire_marl.rules", "ffire_marl.views"),
     ("ffire_marl.core",),
     ("ffire_marl.info", "ffire_marl.validate", "ffire_marl.render", "ffire_marl.spaces"),
     ("ffire_marl.forest_fire_v0", "ffire_marl.vector_env"),

@@ -66,10 +66,10 @@ class Transitions:
     """Demonstration transitions of n episodes, T transitions in all, episode by episode,
     then step by step, then bulldozer by bulldozer (the module doc)."""
 
-    obs: np.ndarray              # uint8 (T, C, N, N): the bulldozer's own observation
+    obs: np.ndarray              # uint8 (T,) + observation_shape: the bulldozer's own observation
     actions: np.ndarray          # int64 (T,)
     rewards: np.ndarray          # float32 (T,): the bulldozer's reward as the env paid it
-    next_obs: np.ndarray         # uint8 (T, C, N, N)
+    next_obs: np.ndarray         # uint8 (T,) + observation_shape
     next_actions: np.ndarray     # int64 (T,)
     dones: np.ndarray            # bool (T,): the bulldozer died on this step
     episode_lengths: np.ndarray  # int64 (n,): transitions per episode, sums to T
@@ -209,6 +209,8 @@ class _Demonstrator:
         always did); the team heuristic, deterministic, is evaluated on every env."""
         if self.name == "team":
             return self.policy(obs, core)[idx]
+        if core.config.observation_view != "global":  # the clockwise agent reads the grid
+            obs = core.observe_global()
         return self.policy(obs[idx], positions=(core.pos[idx], core.alive[idx]),
                            origins=core.origins[idx])
 
@@ -224,13 +226,13 @@ class _Collector:
 
     def __init__(self, config: FireConfig, B: int, seed: int, n_episodes: int,
                  max_attempts: int, policy: str, keep_deaths: bool):
-        N, C, K = config.grid_size, config.n_planes, config.n_bulldozers
+        K = config.n_bulldozers
         self.core = FireCore(config, num_envs=B, seed=seed)
         self.demonstrator = _Demonstrator(policy, config, seed)
         self.n_episodes, self.max_attempts = n_episodes, max_attempts
         self.keep_deaths = keep_deaths
         self.L = 16  # per-env trajectory buffers of L steps, doubled on demand
-        self.buf = dict(obs=np.zeros((B, self.L + 1, K, C, N, N), np.uint8),
+        self.buf = dict(obs=np.zeros((B, self.L + 1, K) + config.observation_shape, np.uint8),
                         act=np.zeros((B, self.L + 1, K), np.int64),
                         rew=np.zeros((B, self.L, K), np.float32),
                         alive=np.zeros((B, self.L, K), np.bool_),  # at the step's start
@@ -418,7 +420,7 @@ def _consistent(tr: Transitions, meta: dict, config: FireConfig) -> bool:
     T, n, K = len(tr.actions), config.grid_size, config.n_bulldozers
     steps, lengths = tr.episode_steps, tr.episode_lengths
     return bool(
-        tr.obs.shape == (T, config.n_planes, n, n) and tr.next_obs.shape == tr.obs.shape
+        tr.obs.shape == (T,) + config.observation_shape and tr.next_obs.shape == tr.obs.shape
         and all(len(getattr(tr, k)) == T for k in ("rewards", "next_actions", "dones", "agents"))
         and (tr.next_masks is None or tr.next_masks.shape == (T, N_ACTIONS))
         and int(lengths.sum()) == T and meta.get("transitions") == T

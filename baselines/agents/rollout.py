@@ -1,8 +1,8 @@
 """Batched episode runner and episode statistics.
 
 Shared by the scripted baseline and the greedy evaluation of trained policies. A
-*policy* is any callable ``policy(obs, core) -> actions`` with ``obs`` the (B, k, C, N, N)
-int8 array of ``core.observe()`` and ``core`` the :class:`FireCore`
+*policy* is any callable ``policy(obs, core) -> actions`` with ``obs`` the (B, k) +
+``config.observation_shape`` int8 array of ``core.observe()`` and ``core`` the :class:`FireCore`
 (a policy may read ``core.done`` and the like); it returns (B, k) integer actions.
 Actions of finished envs and dead bulldozers are ignored by the core.
 """
@@ -98,8 +98,7 @@ def run_episodes(policy: Policy, config: FireConfig, episodes: int, *, num_envs:
     B = min(int(num_envs), episodes)
     core = FireCore(config, num_envs=B, seed=seed)
     log = _Recorder(episodes, B)
-    obs = np.empty((B, config.n_bulldozers, config.n_planes, config.grid_size,
-                    config.grid_size), np.int8)
+    obs = np.empty((B, config.n_bulldozers) + config.observation_shape, np.int8)
     started = B
     bar = None
     if progress:

@@ -110,7 +110,9 @@ class ClockwisePolicy:
     """Batched clockwise agent: ``policy(obs (B, k, C, N, N)) -> (B, k) int64``.
 
     ``__call__(obs, core=None)`` matches the runner's ``policy(obs, core)`` contract;
-    ``core`` is not used (the rule reads only the observation and the fire origin).
+    the rule reads only the global planes and the fire origin. With
+    ``observation_view="egocentric"`` it reads the core's global planes
+    (``core.observe_global()``), or ``obs`` must be those.
     """
 
     def __init__(self, config: FireConfig, seed: int | None = 0):
@@ -123,9 +125,16 @@ class ClockwisePolicy:
         """Actions (B, k) for ``obs``. The bulldozers' positions are ``positions`` =
         (pos (B, k, 2), alive (B, k)), else the core's, else plane 0 of ``obs``; the fire
         starts are ``origins`` (B, fires, 2), else the core's, else the centre."""
+        if self.config.observation_view != "global" and core is not None:
+            obs = core.observe_global()
         obs = np.asarray(obs)
         if obs.ndim != 5:
             raise ValueError(f"obs: expected shape (B, k, C, N, N), got {obs.shape}")
+        if self.config.observation_view != "global" and \
+                obs.shape[2] != len(self.config.global_plane_names):
+            raise ValueError(f"obs: the clockwise agent reads the global planes, "
+                             f"{len(self.config.global_plane_names)} of N x N, not an "
+                             f"egocentric view; call it as policy(obs, core)")
         Bn, K, _, n, n2 = obs.shape
         if n != self.grid_size or n2 != self.grid_size:
             raise ValueError(f"obs: expected a {self.grid_size}x{self.grid_size} grid, got {n}x{n2}")

@@ -442,7 +442,7 @@ class TeamPolicy:
         if core is None:
             raise ValueError("TeamPolicy reads the simulator's state: call it as policy(obs, core)")
         n, K = self.config.grid_size, self.config.n_bulldozers
-        expected = (core.num_envs, K, self.config.n_planes, n, n)
+        expected = (core.num_envs, K) + self.config.observation_shape
         if core.grid_size != n or core.n_bulldozers != K or np.shape(obs) != expected:
             raise ValueError(f"obs: expected shape {expected} for this policy's config, got "
                              f"{np.shape(obs)} (core: {core.grid_size}x{core.grid_size}, "

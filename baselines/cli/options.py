@@ -6,10 +6,12 @@ from __future__ import annotations
 import argparse
 import math
 
-from ffire_marl.config import PRESETS, REWARD_MODES, REWARD_SHARINGS, FireConfig, preset
+from ffire_marl.config import (OBSERVATION_VIEWS, PRESETS, REWARD_MODES, REWARD_SHARINGS,
+                               FireConfig, preset)
 
 FIRE_FLAGS = ("grid_size", "reward_mode", "max_cycles", "invert_dug_plane",
-              "hide_after_offgrid_move", "n_bulldozers", "reward_sharing")
+              "hide_after_offgrid_move", "n_bulldozers", "reward_sharing", "observation_view",
+              "view_radius")
 """The FireConfig fields the commands take as flags (``--grid-size`` ...)."""
 
 
@@ -53,6 +55,13 @@ def add_config_arguments(parser: argparse.ArgumentParser, *, multi_agent: bool =
     g.add_argument("--hide-after-offgrid-move", action="store_true", default=None,
                    help="a bulldozer that tried to leave the grid is missing from the "
                         "observations until its next move, as the authors' code drew it")
+    g.add_argument("--observation-view", choices=OBSERVATION_VIEWS, default=None,
+                   help="'global': the whole grid's planes (default, the paper); "
+                        "'egocentric': each bulldozer's planes centred on its cell, with an "
+                        "'outside' plane (docs/environment.md, 'Observation view')")
+    g.add_argument("--view-radius", type=positive_int, default=None, metavar="R",
+                   help="egocentric view only: crop it to (2R + 1) x (2R + 1) cells around "
+                        "the bulldozer (default: the whole grid from every cell)")
     if multi_agent:
         g.add_argument("--n-bulldozers", type=positive_int, default=None,
                        help="bulldozers per environment (default 1, the paper)")

@@ -7,6 +7,7 @@ baseline`` per run; over runs, :func:`baselines.experiments.statistics.seed_stat
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ class TrainedRuns:
             self.seeds += [int(s) for s in state["trainer"]["seeds"]]
             rows.append(torch.as_tensor(state["trainer"]["learner"]["online"]))
         self.params = torch.cat(rows, dim=0)
-        D = self.fire.n_planes * self.fire.grid_size ** 2
+        D = math.prod(self.fire.observation_shape)
         self.net = build_net(lcfg, len(self.seeds), D, self.fire.n_planes)
 
     def policy(self, r: int) -> GreedyPolicy:

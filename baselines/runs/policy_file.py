@@ -12,6 +12,7 @@ option existed has none and plays unmasked).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +44,7 @@ class TrainedPolicy:
     provenance: dict
 
     def policy(self) -> GreedyPolicy:
-        D = self.fire.n_planes * self.fire.grid_size ** 2
+        D = math.prod(self.fire.observation_shape)
         net = build_net(self.learner, 1, D, self.fire.n_planes)
         if tuple(self.online.shape) != (1, net.n_params):
             raise LearnerStateError(f"the policy's parameters have shape {tuple(self.online.shape)}, "

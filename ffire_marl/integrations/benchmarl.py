@@ -26,7 +26,8 @@ The config holds keywords of ``forest_fire_v0.parallel_env`` (``FireConfig`` fie
   ``n_burning``, ``houses_burnt`` and ``undamaged_fraction``; the batched env's are bool.
 * ``observation_layout``: ``"flat"`` (default; a float vector per bulldozer for
   BenchMARL's default ``MlpConfig``) or ``"image"`` (float ``(N, N, C)``, channels last,
-  as BenchMARL's ``CnnConfig`` reads images). The centralised state is laid out alike.
+  as BenchMARL's ``CnnConfig`` reads images; ``(V, V, C + 1)`` in the egocentric
+  ``observation_view``). The centralised state is laid out alike, over the whole grid.
 * ``action_mask``: ``True`` (default) hands the env's action masks to BenchMARL, whose
   policies then never pick a move into fire (so never die); ``False`` trains unmasked.
 

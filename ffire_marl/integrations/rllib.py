@@ -21,7 +21,8 @@ Why the pieces are as they are:
   image, but RLlib's default encoder takes a 3-D Box for a channels-last image: it has no
   default CNN for most N (``ValueError``), and for N = 10 it silently builds one that reads
   C as the height and N as the channels. The connector turns each observation into a flat
-  float32 vector of ``C * N * N`` numbers (int8 -> float32), which the default MLP encoder
+  float32 vector of ``C * N * N`` numbers (int8 -> float32; the product of
+  ``config.observation_shape`` in any ``observation_view``), which the default MLP encoder
   takes, and writes it back into the episodes, so the learner trains on the same vectors
   (no learner connector is needed).
 * ``infos[agent]["action_mask"]`` is advisory and not used: the policy learns to avoid the
@@ -104,7 +105,7 @@ def _to_shared(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
 
 
 def _flatten_connector(env: Any = None, spaces: Any = None, device: Any = None):
-    """Env-to-module connector: each agent's int8 (C, N, N) observation -> flat float32."""
+    """Env-to-module connector: each agent's int8 (C, H, W) observation -> flat float32."""
     return FlattenObservations(multi_agent=True)
 
 

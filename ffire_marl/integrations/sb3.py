@@ -17,7 +17,8 @@ without SuperSuit or env copies)::
 Counts: ``num_envs=B`` is the constructor's number of grids (``num_grids``); the
 ``VecEnv``'s ``num_envs`` is B·k (``n_agents`` = k), as SB3 counts sub-envs. Sub-env
 ``b * k + i`` is bulldozer ``i`` of grid ``b``. The spaces are one bulldozer's:
-``Box(0, high, (C, N, N), int8)`` and ``Discrete(4)`` (0 = N, 1 = S, 2 = E, 3 = W).
+``Box(0, high, config.observation_shape, int8)`` ((C, N, N) in the global view) and
+``Discrete(4)`` (0 = N, 1 = S, 2 = E, 3 = W).
 
 SB3's conventions: ``reset()`` returns the observations only (its infos go to
 ``reset_infos``); ``step`` returns ``(obs, rewards, dones, infos)`` with float32 rewards and

@@ -22,7 +22,9 @@ Tensordict layout (one group, ``"bulldozers"``, of the k bulldozers; MAPPO-style
   ``env.plane_names`` flattened (``observation_layout="flat"``, for BenchMARL's
   ``MlpConfig``), or ``[B, k, N, N, C]`` (``"image"``): channels last, indexed
   ``[y, x, plane]``, which is how BenchMARL's ``CnnConfig`` reads images (it moves the
-  last axis to the front before its convolutions).
+  last axis to the front before its convolutions). With ``observation_view="egocentric"``
+  the planes are each bulldozer's re-centred view, ``config.observation_shape`` = (C + 1,
+  V, V) (``docs/environment.md``, "Observation view"); the state stays the grid's.
 * ``("bulldozers", "action")`` ``[B, k]`` int64, ``Categorical(4)``: 0 = N, 1 = S,
   2 = E, 3 = W. An action outside 0..3, of another shape or not an integer raises
   ``ValueError``; nothing is cast.
@@ -212,7 +214,7 @@ class ForestFireEnv(EnvBase):
         writes into done entries during partial resets, so every tensor here owns its
         memory and none is shared by two keys."""
         core, B, K = self._core, self.num_envs, self.n_agents
-        planes = core.observe()  # (B, k, C, N, N) int8, fresh
+        planes = core.observe()  # (B, k) + observation_shape int8, fresh
         info = batch_info(core, died)
         make_dead_inert(info)
         term, trunc = self._terminated[:, None], self._truncated[:, None]
