@@ -1,26 +1,38 @@
-"""The two value networks of the paper, stacked over R independent runs.
+"""The paper's value networks, and deeper or ReLU MLPs, stacked over R independent runs.
 
 * plain MLP: 3N² inputs -> 50 sigmoid units -> 4 linear outputs (Q-values);
 * dueling MLP: two *separate* 50-unit sigmoid streams from the input, a value stream
   (-> 1) and an advantage stream (-> 4), merged as Q = V + (A - mean_a A).
 
+Those are the paper's nets (``activation="sigmoid"``, ``hidden_layers=1``). The same
+class builds ``hidden_layers`` = L >= 1 hidden layers of ``hidden`` units, sigmoid or
+ReLU (``activation``): plain, L layers then the linear output; dueling, L - 1 shared
+layers, then the last hidden layer split into the value and advantage streams (at L = 1
+the paper's two streams from the input).
+
 The R runs of one setting (the paper's 10 seeds) are one set of tensors with a leading
 run axis: all parameters of run r live in row r of a single flat ``(R, P)`` float32
 tensor, and the layer weights are *views* of it (``W1`` is ``(R, in, hidden)`` and so
 on). The forward pass is one ``torch.baddbmm`` per layer over all runs; the backward
-pass is written by hand (no autograd: this two-layer net's gradient is a handful of
-batched matrix products, and it writes straight into the flat gradient tensor that the
-fused optimizer reads). The tests check it against autograd.
+pass is written by hand (no autograd: an MLP's gradient is a handful of batched matrix
+products per layer, and it writes straight into the flat gradient tensor that the
+fused optimizer reads). The tests check it against autograd. The paper's nets run the
+very ops they ran before deeper nets existed (one layer, sigmoid), so their results
+keep their bits.
 
-Weights are Glorot-uniform and biases zero, as Keras initialised ``Dense`` layers; each
-run draws its weights from its own ``torch.Generator``, so run r's initial network does
-not depend on which other runs share the stack.
+Weights are Glorot-uniform and biases zero, as Keras initialised ``Dense`` layers, for
+ReLU too (Keras's default whatever the activation: one rule for every net, so changing
+the activation changes nothing else); each run draws its weights from its own
+``torch.Generator``, so run r's initial network does not depend on which other runs
+share the stack.
 
-Layout of one run's P parameters (plain): ``W1 (in, H) | b1 (H) | W2 (H, A) | b2 (A)``.
-Dueling: ``W1 (in, 2H) | b1 (2H) | Wv (H, 1) | bv (1) | Wa (H, A) | ba (A)``, where the
-first H hidden units are the value stream and the last H the advantage stream (two
-separate layers stored side by side: they share no weight, so this is exactly two
-streams, computed in one matrix product).
+Layout of one run's P parameters (plain, L hidden layers): ``W1 (in, H) | b1 (H) | ... |
+WL (H, H) | bL (H) | W(L+1) (H, A) | b(L+1) (A)``; at L = 1 ``W1 | b1 | W2 | b2``.
+Dueling: ``W1 | b1 | ... | W(L-1) | b(L-1)`` (shared, H wide), ``WL (in_L, 2H) | bL (2H)
+| Wv (H, 1) | bv (1) | Wa (H, A) | ba (A)``, where the first H units of layer L are the
+value stream and the last H the advantage stream (two separate layers stored side by
+side: they share no weight, so this is exactly two streams, computed in one matrix
+product); at L = 1, ``W1 (in, 2H) | b1 (2H) | Wv | bv | Wa | ba``.
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from baselines.learning.config import ACTIVATIONS
 from ffire_marl.core import N_ACTIONS
 
 
@@ -39,7 +52,8 @@ class ForwardCache:
     """What :meth:`StackedMLP.backward` needs from a forward pass."""
 
     x: torch.Tensor  # (R, B, in) input
-    h: torch.Tensor  # (R, B, hidden_total) sigmoid activations
+    h: torch.Tensor  # (R, B, hidden_total) activations of the last hidden layer
+    trunk: tuple[torch.Tensor, ...] = ()  # activations of hidden layers 1..L-1
 
 
 class FlatLayout:
@@ -89,7 +103,7 @@ class FlatLayout:
 
 
 class StackedMLP(FlatLayout):
-    """Shapes and maths of R stacked two-layer MLPs; the parameters live outside.
+    """Shapes and maths of R stacked MLPs; the parameters live outside.
 
     The object holds no parameters itself: :meth:`views` cuts any ``(R, P)`` tensor
     (online weights, target weights, gradients, Adam moments) into named layer views,
@@ -97,19 +111,29 @@ class StackedMLP(FlatLayout):
     """
 
     def __init__(self, n_runs: int, n_inputs: int, hidden: int = 50, n_actions: int = N_ACTIONS,
-                 dueling: bool = False):
-        if n_runs < 1 or n_inputs < 1 or hidden < 1 or n_actions < 1:
-            raise ValueError("n_runs, n_inputs, hidden and n_actions must be >= 1")
+                 dueling: bool = False, activation: str = "sigmoid", hidden_layers: int = 1):
+        if n_runs < 1 or n_inputs < 1 or hidden < 1 or n_actions < 1 or hidden_layers < 1:
+            raise ValueError("n_runs, n_inputs, hidden, n_actions and hidden_layers must be >= 1")
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
         self.n_runs, self.n_inputs, self.hidden = int(n_runs), int(n_inputs), int(hidden)
         self.n_actions, self.dueling = int(n_actions), bool(dueling)
-        D, H, A = self.n_inputs, self.hidden, self.n_actions
-        if dueling:
-            shapes = [("W1", (D, 2 * H)), ("b1", (2 * H,)), ("Wv", (H, 1)), ("bv", (1,)),
-                      ("Wa", (H, A)), ("ba", (A,))]
-        else:
-            shapes = [("W1", (D, H)), ("b1", (H,)), ("W2", (H, A)), ("b2", (A,))]
-        self._set_layout(shapes)
-        self.hidden_total = 2 * H if dueling else H
+        self.activation, self.hidden_layers = activation, int(hidden_layers)
+        self._set_layout([(name, shape) for name, shape, _ in self._layers()])
+        self.hidden_total = 2 * self.hidden if dueling else self.hidden
+
+    def _layers(self) -> list[tuple[str, tuple[int, ...], int | None]]:
+        """(block, shape, Glorot fan-out or None for a bias) in layout order."""
+        D, H, A, L = self.n_inputs, self.hidden, self.n_actions, self.hidden_layers
+        out = []
+        for i in range(1, L + 1):
+            fan_in = D if i == 1 else H
+            width = 2 * H if self.dueling and i == L else H  # the two streams side by side
+            out += [(f"W{i}", (fan_in, width), H), (f"b{i}", (width,), None)]
+        if self.dueling:
+            return out + [("Wv", (H, 1), 1), ("bv", (1,), None), ("Wa", (H, A), A),
+                          ("ba", (A,), None)]
+        return out + [(f"W{L + 1}", (H, A), A), (f"b{L + 1}", (A,), None)]
 
     # -- parameter tensors ---------------------------------------------------------------
     def _view_shape(self, name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
@@ -119,39 +143,52 @@ class StackedMLP(FlatLayout):
     def init_glorot(self, generators: list[torch.Generator]) -> torch.Tensor:
         """A fresh ``(R, P)`` parameter tensor: Glorot-uniform weights, zero biases.
 
-        Run r draws from ``generators[r]`` only. Glorot uniform is U(-l, l) with
-        l = sqrt(6 / (fan_in + fan_out)) for each Dense layer (for the dueling net, each
-        stream's layers have their own fan-out: 50, then 1 for V and 4 for A).
+        Run r draws from ``generators[r]`` only, layer by layer in the layout's order.
+        Glorot uniform is U(-l, l) with l = sqrt(6 / (fan_in + fan_out)) for each Dense
+        layer (for the dueling net, each stream's layers have their own fan-out: 50,
+        then 1 for V and 4 for A; the split layer's two streams are drawn in one call).
         """
         if len(generators) != self.n_runs:
             raise ValueError(f"expected {self.n_runs} generators, got {len(generators)}")
-        D, H, A = self.n_inputs, self.hidden, self.n_actions
+        weights = [(name, shape[0], fan_out) for name, shape, fan_out in self._layers()
+                   if fan_out is not None]
         flat = self.zeros()
         for r, g in enumerate(generators):
             v = self.views(flat[r:r + 1])
-            if self.dueling:
-                layers = [("W1", D, H), ("Wv", H, 1), ("Wa", H, A)]
-            else:
-                layers = [("W1", D, H), ("W2", H, A)]
-            for name, fan_in, fan_out in layers:
+            for name, fan_in, fan_out in weights:
                 lim = math.sqrt(6.0 / (fan_in + fan_out))
                 w = torch.empty(self.shapes[name]).uniform_(-lim, lim, generator=g)
                 v[name][0].copy_(w)
         return flat
 
     # -- maths ---------------------------------------------------------------------------
+    def _activate(self, pre: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(pre) if self.activation == "sigmoid" else pre.relu_()
+
+    def _activation_grad_(self, g_h: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """dLoss/d(pre-activation) from dLoss/dh, in place: sigmoid' = h (1 - h),
+        ReLU' = [h > 0]."""
+        if self.activation == "sigmoid":
+            return g_h.mul_(h).mul_(1.0 - h)
+        return g_h.masked_fill_(h <= 0, 0.0)
+
     def forward(self, params: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, ForwardCache]:
         """Q-values ``(R, B, A)`` for inputs ``x`` ``(R, B, in)`` float32."""
         p = self.views(params)
-        h = torch.sigmoid(torch.baddbmm(p["b1"], x, p["W1"]))
+        L = self.hidden_layers
+        hs = []
+        h = x
+        for i in range(1, L + 1):
+            h = self._activate(torch.baddbmm(p[f"b{i}"], h, p[f"W{i}"]))
+            hs.append(h)
         if self.dueling:
             H = self.hidden
             v = torch.baddbmm(p["bv"], h[:, :, :H], p["Wv"])
             a = torch.baddbmm(p["ba"], h[:, :, H:], p["Wa"])
             q = a.sub_(a.mean(dim=2, keepdim=True)).add_(v)
         else:
-            q = torch.baddbmm(p["b2"], h, p["W2"])
-        return q, ForwardCache(x=x, h=h)
+            q = torch.baddbmm(p[f"b{L + 1}"], h, p[f"W{L + 1}"])
+        return q, ForwardCache(x=x, h=h, trunk=tuple(hs[:-1]))
 
     def q_values(self, params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         return self.forward(params, x)[0]
@@ -159,7 +196,8 @@ class StackedMLP(FlatLayout):
     def run_q_function(self, params: torch.Tensor, r: int):
         """Run r's Q-function alone, ``q(x (n, in) float32 ndarray) -> (n, A) ndarray``,
         on a copy of its parameters (row r of ``params``)."""
-        net = StackedMLP(1, self.n_inputs, self.hidden, self.n_actions, self.dueling)
+        net = StackedMLP(1, self.n_inputs, self.hidden, self.n_actions, self.dueling,
+                         self.activation, self.hidden_layers)
         row = params[r].reshape(1, -1).contiguous().clone()
 
         def q(x: np.ndarray) -> np.ndarray:
@@ -173,13 +211,13 @@ class StackedMLP(FlatLayout):
         """Gradient of a loss w.r.t. the parameters, given dLoss/dQ ``(R, B, A)``.
 
         Writes into ``out`` (an ``(R, P)`` tensor, allocated when None) and returns it.
-        Biases' gradients are sums over the batch; the sigmoid's derivative is h(1-h).
+        Biases' gradients are sums over the batch.
         """
         if out is None:
             out = self.zeros(params.shape[0])
         p = self.views(params)
         g = self.views(out)
-        x, h = cache.x, cache.h
+        L, h = self.hidden_layers, cache.h
         if self.dueling:
             H = self.hidden
             hv, ha = h[:, :, :H], h[:, :, H:]
@@ -193,11 +231,14 @@ class StackedMLP(FlatLayout):
             g_h = torch.cat((torch.bmm(g_v, p["Wv"].transpose(1, 2)),
                              torch.bmm(g_a, p["Wa"].transpose(1, 2))), dim=2)
         else:
-            torch.bmm(h.transpose(1, 2), grad_q, out=g["W2"])
-            torch.sum(grad_q, dim=1, keepdim=True, out=g["b2"])
-            g_h = torch.bmm(grad_q, p["W2"].transpose(1, 2))
-        # sigmoid': h (1 - h)
-        g_pre = g_h.mul_(h).mul_(1.0 - h)
-        torch.bmm(x.transpose(1, 2), g_pre, out=g["W1"])
-        torch.sum(g_pre, dim=1, keepdim=True, out=g["b1"])
+            torch.bmm(h.transpose(1, 2), grad_q, out=g[f"W{L + 1}"])
+            torch.sum(grad_q, dim=1, keepdim=True, out=g[f"b{L + 1}"])
+            g_h = torch.bmm(grad_q, p[f"W{L + 1}"].transpose(1, 2))
+        hs = (cache.x, *cache.trunk, h)  # hs[i] = layer i's output, hs[0] the input
+        for i in range(L, 0, -1):
+            g_pre = self._activation_grad_(g_h, hs[i])
+            torch.bmm(hs[i - 1].transpose(1, 2), g_pre, out=g[f"W{i}"])
+            torch.sum(g_pre, dim=1, keepdim=True, out=g[f"b{i}"])
+            if i > 1:  # (the split layer's two streams both read the shared layer below)
+                g_h = torch.bmm(g_pre, p[f"W{i}"].transpose(1, 2))
         return out
