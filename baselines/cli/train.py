@@ -10,6 +10,15 @@ episodes, seeded from the run seed, as the authors' runs each collected their ow
 ``--demos-file F`` loads one file and prefills every run with the same transitions.
 ``--preset`` chooses the rules (default ``paper``; ``implementation`` is what
 ``ffire reproduce`` runs).
+
+The learner: ``--learner-preset`` (default ``paper``, the authors' implementation;
+``modern``, today's DQN practice: :data:`baselines.learning.config.LEARNER_PRESETS`)
+sets its fields first, then ``--algo`` its target rule and head, then every learner
+flag given goes on top. On ``--resume`` the saved learner is kept unless a learner flag
+or ``--learner-preset`` is given (then it is rebuilt that way and must match). The
+preset's name is recorded in ``config.json`` as ``learner_preset`` when it is not
+``paper`` (a config without the key, any written before presets included, is a
+``paper`` run's).
 """
 
 from __future__ import annotations
@@ -24,11 +33,12 @@ import torch
 
 from baselines.agents.demos import load_demos
 from baselines.cli.options import add_config_arguments, given_fire_flags, int_at_least, positive_int
-from baselines.learning.config import (ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES, MIXERS, NETS,
-                                       REPLAY_MODES, TARGET_MODES, TARGET_UNITS, LearnerConfig,
+from baselines.learning.config import (ACTIVATIONS, ADAM_FORMULAS, ALGOS, EPSILON_SCHEDULES,
+                                       LEARNER_PRESETS, LOSSES, MIXERS, NETS, REPLAY_MODES,
+                                       TARGET_MODES, TARGET_UNITS, LearnerConfig, learner_preset,
                                        mixer_problem)
 from baselines.runs.checkpoint import write_json_atomic
-from baselines.runs.config import DemoSource, run_config
+from baselines.runs.config import DemoSource, RunConfig, run_config
 from baselines.runs.folder import (CONFIG, EPISODES_CSV, RunError, config_diff, identity,
                                    read_run_config, sha256_file)
 from baselines.runs.workers import train_run
@@ -36,7 +46,10 @@ from ffire_marl.config import PRESETS, FireConfig
 
 LEARNER_FLAGS = ("target_update_unit", "target_mode", "epsilon_schedule", "epsilon_lag", "replay_mode",
                  "replay_capacity", "adam_formula", "lr", "gamma", "batch_size",
-                 "target_update", "hidden", "net", "mixer", "action_mask")
+                 "target_update", "hidden", "net", "mixer", "action_mask",
+                 "activation", "hidden_layers", "loss", "double_q", "n_step",
+                 "demo_margin_weight", "demo_margin", "epsilon_decay_steps", "envs_per_run",
+                 "replay_ratio", "learning_starts")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,18 +77,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="processes the seeds are split over (default: min(CPUs, seeds, 2)); "
                              "part of the run's identity (the stacking changes float rounding)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    _add_learner_arguments(parser)
+    # no preset default: --resume must tell a preset given from one not given
+    add_config_arguments(parser, preset_default=None)
+
+
+def _add_learner_arguments(parser: argparse.ArgumentParser) -> None:
+    """The learner's flags (``LEARNER_FLAGS``) and ``--learner-preset``."""
     g = parser.add_argument_group("learner options (defaults: the implementation's)")
+    g.add_argument("--learner-preset", choices=tuple(LEARNER_PRESETS), default=None,
+                   help="'paper' (default): the authors' learner; 'modern': today's DQN "
+                        "practice (ReLU MLP 2x256, Huber, double Q, 3-step returns, 8 envs "
+                        "per run, linear ε over steps, ...); --algo and the flags below "
+                        "go on top")
     g.add_argument("--target-update-unit", choices=TARGET_UNITS, default=None,
                    help="refresh the target network every 20 'steps' (default) or 'episodes'")
     g.add_argument("--target-mode", choices=TARGET_MODES, default=None,
                    help="'full' 4-vector target (default) or 'masked' TD on the taken action")
     g.add_argument("--epsilon-schedule", choices=tuple(EPSILON_SCHEDULES), default=None,
                    help="'implementation' (default): 0.01+0.99exp(-0.005e); "
-                        "'table': 0.005+0.995exp(-0.01e)")
+                        "'table': 0.005+0.995exp(-0.01e) (e: episodes); 'linear-steps': "
+                        "1 down to 0.05 over --epsilon-decay-steps env steps of the run")
+    g.add_argument("--epsilon-decay-steps", type=positive_int, default=None,
+                   help="the 'linear-steps' schedule's length in env steps (default 50000)")
     g.add_argument("--epsilon-lag", type=int_at_least(0), default=None,
                    help="episode e runs with ε(e − LAG) (default 0; the authors' loop: 1)")
     g.add_argument("--replay-mode", choices=REPLAY_MODES, default=None,
-                   help="'implementation' (default): unbounded with demos; 'bounded': FIFO")
+                   help="'implementation' (default): unbounded with demos; 'bounded': FIFO; "
+                        "'demos-kept': demos kept for good beside a FIFO of the run's own")
     g.add_argument("--replay-capacity", type=positive_int, default=None, help="default 20000")
     g.add_argument("--adam-formula", choices=ADAM_FORMULAS, default=None,
                    help="'keras' (default) or 'torch' placement of Adam's epsilon")
@@ -84,21 +113,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--batch-size", type=positive_int, default=None, help="default 32")
     g.add_argument("--target-update", type=positive_int, default=None, help="default 20")
     g.add_argument("--hidden", type=positive_int, default=None,
-                   help="hidden units of the MLP (default 50)")
+                   help="hidden units per layer of the MLP (default 50)")
+    g.add_argument("--hidden-layers", type=positive_int, default=None,
+                   help="hidden layers of the MLP (default 1)")
+    g.add_argument("--activation", choices=ACTIVATIONS, default=None,
+                   help="the MLP's hidden units: 'sigmoid' (default) or 'relu'")
     g.add_argument("--net", choices=NETS, default=None,
-                   help="value network: 'mlp' (default, the paper's) or 'cnn' (two 3x3 "
-                        "convolutions, global average pooling, the same heads)")
+                   help="value network: 'mlp' (default, the paper's), 'cnn' (two 3x3 "
+                        "convolutions, global average pooling, the same heads) or 'cnn-flat'")
+    g.add_argument("--loss", choices=LOSSES, default=None,
+                   help="'mse' (default) or 'huber' (δ = 1) on the TD error")
+    g.add_argument("--double-q", action=argparse.BooleanOptionalAction, default=None,
+                   help="double Q-learning: s' action by the online net, its value by the "
+                        "target net (Q-learning only; default off)")
+    g.add_argument("--n-step", type=positive_int, default=None,
+                   help="n-step returns (default 1, the one-step target)")
+    g.add_argument("--demo-margin-weight", type=float, default=None,
+                   help="λ of DQfD's large-margin loss on demonstrations (default 0: off)")
+    g.add_argument("--demo-margin", type=float, default=None,
+                   help="the margin l(a_E, a) of that loss (default 0.8)")
+    g.add_argument("--envs-per-run", type=positive_int, default=None,
+                   help="envs each run plays at once, sharing its net and replay (default 1)")
+    g.add_argument("--replay-ratio", type=float, default=None,
+                   help="minibatch updates per env step of a run (default 1)")
+    g.add_argument("--learning-starts", type=int_at_least(0), default=None,
+                   help="env steps of a run before its first update (default 0)")
     g.add_argument("--mixer", choices=MIXERS, default=None,
                    help="k bulldozers: 'none' (default, independent learners sharing the net) "
                         "or 'vdn' (the team's Q is the sum of the bulldozers' Qs, trained on "
                         "joint transitions and the team reward; needs k > 1, "
                         "--reward-sharing team)")
-    g.add_argument("--action-mask", action="store_true", default=None,
+    g.add_argument("--action-mask", action=argparse.BooleanOptionalAction, default=None,
                    help="use the env's action mask: explore and act among the allowed moves, "
                         "bootstrap from the best allowed one (default off: the paper's "
                         "learners are unmasked); evaluate/show apply it too")
-    # no preset default: --resume must tell a preset given from one not given
-    add_config_arguments(parser, preset_default=None)
 
 
 # --------------------------------------------------------------------------------------
@@ -113,18 +161,23 @@ def _fire(args, base: dict | None) -> FireConfig:
     return FireConfig.from_dict(fire)
 
 
-def _learner(args, base: dict | None) -> LearnerConfig:
-    if base is None:
-        if args.algo is None:
-            raise RunError("--algo is required for a new run")
-        learner = LearnerConfig.for_algo(args.algo).to_dict()
-    else:
-        learner = dict(base["learner"])
-        if args.algo is not None:
-            rule, head = ALGOS[args.algo]
-            learner.update(target_rule=rule, head=head)
-    learner.update({k: getattr(args, k) for k in LEARNER_FLAGS if getattr(args, k) is not None})
-    return LearnerConfig.from_dict(learner)
+def _learner(args, base: dict | None) -> tuple[LearnerConfig, str]:
+    """The learner and its preset's name: the preset's fields, then the algorithm's rule
+    and head, then the flags given; on resume the saved learner (and preset) unless
+    ``--learner-preset`` is given, with ``--algo`` and the flags on top."""
+    flags = {k: getattr(args, k) for k in LEARNER_FLAGS if getattr(args, k) is not None}
+    if base is None and args.algo is None:
+        raise RunError("--algo is required for a new run")
+    if base is None or args.learner_preset is not None:
+        algo = args.algo if args.algo is not None else LearnerConfig.from_dict(base["learner"]).algo
+        preset = args.learner_preset or "paper"
+        return learner_preset(preset, algo, **flags), preset
+    learner = dict(base["learner"])
+    if args.algo is not None:
+        rule, head = ALGOS[args.algo]
+        learner.update(target_rule=rule, head=head)
+    learner.update(flags)
+    return LearnerConfig.from_dict(learner), RunConfig.from_dict(base).learner_preset
 
 
 def _demos(args, fire: FireConfig, base: dict | None) -> DemoSource:
@@ -148,7 +201,7 @@ def requested_config(args, base: dict | None) -> dict:
     """The run config the command line asks for; ``base`` (a saved config) fills in
     everything not given explicitly."""
     try:
-        fire, lcfg = _fire(args, base), _learner(args, base)
+        fire, (lcfg, preset) = _fire(args, base), _learner(args, base)
     except (ValueError, TypeError) as e:
         raise RunError(str(e)) from None
     problem = mixer_problem(lcfg, fire.n_bulldozers, fire.reward_sharing)
@@ -166,7 +219,8 @@ def requested_config(args, base: dict | None) -> dict:
     command = ["ffire", "train"] + sys.argv[2:] if sys.argv[1:2] == ["train"] else None
     return run_config(fire, lcfg, list(range(seed0, seed0 + seeds_n)), episodes,
                       _demos(args, fire, base), checkpoint_every=args.checkpoint_every,
-                      threads=args.threads, workers=workers, command=command)
+                      threads=args.threads, workers=workers, command=command,
+                      learner_preset=preset)
 
 
 def prepare_run(args) -> tuple[Path, dict, bool]:

@@ -45,6 +45,34 @@ episodes (``baselines.agents.demos.generate_demos``, seeded from the run seed), 
 authors' runs each collected their own; ``--demos-file F`` loads one file and prefills
 every run with the same transitions.
 
+Beyond the paper's loop (``LearnerConfig``; each runs only when its option is not the
+default, so the defaults are the loop above, bit for bit):
+
+* ``envs_per_run`` E: each run plays E envs at once, sharing its network and replay.
+  The vector env has R·E·k sub-envs, sub-env (r·E + e)·k + i being bulldozer i of env e
+  of run r; the trainer's per-bulldozer arrays are (R, E·k), column e·k + i. Acting is
+  one forward pass per run over its E·k observations; the run's stream draws env by
+  env, bulldozer by bulldozer, and every env's transitions go into the run's replay in
+  that order. An episode that ends in any of a run's envs is one of the run's episodes
+  (logged in order of ending, several on one step by env index) and counts against its
+  ``episodes``; a run stops acting as soon as it has logged them all, and the episodes
+  its other envs are still playing are dropped, not logged (their steps so far are in
+  its replay and its ``env_steps``, which counts the run's env steps over all its
+  envs). Env e of run r is seeded from its own stream (e = 0: the run's one of old).
+* ``replay_ratio`` ρ and ``learning_starts`` L: a run due ⌊t·ρ⌋ minibatch updates by
+  its env step t gets ⌊t'·ρ⌋ − ⌊t·ρ⌋ of them on an iteration that takes it from t to
+  t' = t + E (the fraction carried over), each on its own minibatch; it updates only
+  once it has made L env steps (and its buffer holds more than a batch); updates due
+  before then are not made up.
+* ``epsilon_schedule="linear-steps"``: a run's actions use ε(t), t its env steps so far
+  (:meth:`LearnerConfig.epsilon`); its E envs act on one iteration with the same t.
+* ``target_update`` in steps: a run's target is refreshed when its env steps cross a
+  multiple of ``target_update`` (at E = 1: every ``target_update`` steps); in episodes,
+  likewise when its episode count crosses one.
+* ``n_step`` n > 1: transitions go into the replay as n-step ones, built by one queue
+  per (run, env, bulldozer) (VDN: per (run, env), joint) in
+  :mod:`baselines.learning.nstep`; demonstrations are converted the same way first.
+
 Seeds: run seed s is expanded into independent sub-streams, one per :class:`Stream`
 (its environment, its exploration and sampling, its initial weights, its
 demonstrations), each ``derive_seed([s, tag])``.
@@ -68,6 +96,8 @@ from baselines.agents.rollout import RunningEpisodes, team_reward
 from baselines.learning.config import LearnerConfig, mixer_problem
 from baselines.learning.learner import StackedLearner
 from baselines.learning.masks import allowed_moves
+from baselines.learning.nstep import (NStepBatch, NStepQueues, demo_sequences,
+                                      joint_demo_sequences, nstep_demos)
 from baselines.learning.replay import Batch, RunStreams, StackedReplay
 from ffire_marl.config import FireConfig
 from ffire_marl.core import N_ACTIONS
@@ -110,17 +140,19 @@ class Trainer:
         ``"clockwise"`` or ``"team"``, None for the default of
         :func:`~baselines.agents.demos.default_policy`), or a Transitions object
         (the same transitions prefilled into every run). ``env``: the vector env to train
-        on (default: a :class:`ForestFireVectorEnv` of ``fire`` with one fire per run); see
-        :func:`check_env` for what another env must offer."""
+        on (default: a :class:`ForestFireVectorEnv` of ``fire`` with ``envs_per_run``
+        fires per run); see :func:`check_env` for what another env must offer."""
         self.fire, self.lcfg = fire, learner
         self.seeds = [int(s) for s in seeds]
         self.R = R = len(self.seeds)
         if R < 1:
             raise TrainerError("at least one seed is needed")
+        self.E = E = learner.envs_per_run
         self.episodes = int(episodes)
         self.env = env if env is not None else ForestFireVectorEnv(
-            R, config=fire, autoreset_mode="Disabled")
-        self.k = k = check_env(self.env, R)
+            R * E, config=fire, autoreset_mode="Disabled")
+        self.k = k = check_env(self.env, R, E)
+        self.W = W = E * k  # the per-bulldozer columns of a run: bulldozer i of env e at e·k + i
         problem = mixer_problem(learner, k, fire.reward_sharing)
         if problem:
             raise TrainerError(problem)
@@ -128,8 +160,8 @@ class Trainer:
         if wide:  # the replay bit-packs observations: a 0..100 plane would become 0/1
             raise TrainerError(f"observation plane(s) {wide} are not binary; the learners' "
                                "replay stores binary planes only")
-        N, C = fire.grid_size, fire.n_planes
-        self.D = C * N * N
+        self.obs_shape = tuple(fire.observation_shape)
+        self.D = int(np.prod(self.obs_shape))
         self.sarsa = learner.target_rule == "sarsa"
         self.vdn = learner.mixer == "vdn"
         self.masked = learner.action_mask
@@ -137,25 +169,39 @@ class Trainer:
 
         self.learner = StackedLearner(learner, R, self.D,
                                       init_seeds=[stream_words(s, Stream.INIT) for s in self.seeds],
-                                      n_planes=C)
+                                      n_planes=self.obs_shape[0])
         self.replay = StackedReplay(R, self.D, learner.replay_capacity, learner.replay_mode,
-                                    agents=agents, masks=self.masked)
+                                    agents=agents, masks=self.masked, **self._nstep_kwargs())
         self.streams = RunStreams([stream_words(s, Stream.AGENT) for s in self.seeds])
-        self.batch = Batch(R, learner.batch_size, self.D, agents=agents, masks=self.masked)
+        self.batch = Batch(R, learner.batch_size, self.D, agents=agents, masks=self.masked,
+                           **self._nstep_kwargs(), **self._demo_flag_kwargs())
+        # n-step: one queue per (run, env, bulldozer), VDN per (run, env)
+        self.nstep = None if learner.n_step == 1 else NStepQueues(
+            R, E if self.vdn else W, learner.n_step, learner.gamma,
+            self.obs_shape, agents=agents, masks=self.masked)
         self._prefill(demos, demo_policy)
 
         self.iteration = 0
         self.episodes_done = np.zeros(R, np.int64)
         self.env_steps = np.zeros(R, np.int64)
-        self.episode = RunningEpisodes(R)
-        self.act = np.zeros((R, k), np.int64)
-        self.alive = np.ones((R, k), np.bool_)
+        self.episode = RunningEpisodes(R * E)  # env e of run r at r·E + e
+        self.act = np.zeros((R, W), np.int64)
+        self.alive = np.ones((R, W), np.bool_)
         self.started = False
         self.updates = 0
-        self._obs = np.zeros((R, k, C, N, N), np.int8)
-        self._a2 = np.zeros((R, k), np.int64)
-        self._x = torch.zeros(R, k, self.D)
-        self._mask = np.ones((R, k, N_ACTIONS), np.bool_)  # the action masks of _obs
+        self._obs = np.zeros((R, W, *self.obs_shape), np.int8)
+        self._a2 = np.zeros((R, W), np.int64)
+        self._x = torch.zeros(R, W, self.D)
+        self._mask = np.ones((R, W, N_ACTIONS), np.bool_)  # the action masks of _obs
+
+    def _nstep_kwargs(self) -> dict:
+        """The replay's and batch's n-step option (none at n = 1: as they always were)."""
+        n = self.lcfg.n_step
+        return {} if n == 1 else dict(n_step=n)
+
+    def _demo_flag_kwargs(self) -> dict:
+        """The batch's demonstration flags, which DQfD's margin loss needs (off: none)."""
+        return {} if self.lcfg.demo_margin_weight == 0 else dict(demo_flags=True)
 
     def _prefill(self, demos, policy: str | None) -> None:
         self.demo_transitions = np.zeros(self.R, np.int64)
@@ -172,15 +218,26 @@ class Trainer:
 
     def _prefill_run(self, r: int, tr) -> None:
         """Prefill run r with demonstrations ``tr``; ``demo_transitions[r]`` counts what
-        its replay got (VDN: joint transitions, one per env step)."""
+        its replay got (VDN: joint transitions, one per env step); n-step ones with
+        n > 1 (:func:`~baselines.learning.nstep.nstep_demos`, one per one-step one)."""
+        n, gamma = self.lcfg.n_step, self.lcfg.gamma
         if self.vdn:
             j = joint_demos(tr, self.k)
+            boot = {}
+            if n > 1:
+                j, steps = nstep_demos(j, joint_demo_sequences(tr.episode_steps), n, gamma)
+                boot = dict(boot_steps=steps)
             self.replay.prefill(r, j.obs, j.actions, j.rewards, j.next_obs, j.next_actions,
-                                j.dones, j.alive, j.alive2, next_masks=self._demo_masks(j))
+                                j.dones, j.alive, j.alive2, next_masks=self._demo_masks(j),
+                                **boot)
             self.demo_transitions[r] = len(j.actions)
             return
+        boot = {}
+        if n > 1:
+            tr, steps = nstep_demos(tr, demo_sequences(tr), n, gamma)
+            boot = dict(boot_steps=steps)
         self.replay.prefill(r, tr.obs, tr.actions, tr.rewards, tr.next_obs, tr.next_actions,
-                            tr.dones, next_masks=self._demo_masks(tr))
+                            tr.dones, next_masks=self._demo_masks(tr), **boot)
         self.demo_transitions[r] = len(tr.actions)
 
     def _demo_masks(self, tr) -> np.ndarray | None:
@@ -194,7 +251,7 @@ class Trainer:
         return tr.next_masks
 
     def _info_masks(self, info: dict) -> np.ndarray | None:
-        """The env's action masks (R, k, A) bool from ``info`` (a masked run's only)."""
+        """The env's action masks (R, W, A) bool from ``info`` (a masked run's only)."""
         if not self.masked:
             return None
         if "action_mask" not in info:
@@ -202,18 +259,29 @@ class Trainer:
                                f"{type(self.env).__name__} gives none")
         return np.asarray(info["action_mask"]).astype(np.bool_).reshape(self._mask.shape)
 
+    def _by_env(self, a: np.ndarray) -> np.ndarray:
+        """A per-bulldozer array (R, W, ...) viewed per env, (R, E, k, ...)."""
+        return a.reshape(self.R, self.E, self.k, *a.shape[2:])
+
     # -- acting ----------------------------------------------------------------------------
+    def epsilon(self) -> np.ndarray:
+        """(R,) the ε each run acts with now: of its episode count, or (``linear-steps``)
+        of its env steps so far."""
+        cfg = self.lcfg
+        return cfg.epsilon(self.env_steps if cfg.epsilon_per_step else self.episodes_done)
+
     def _select(self, obs: np.ndarray, mask: np.ndarray, out: np.ndarray,
                 action_masks: np.ndarray | None = None) -> np.ndarray:
-        """ε-greedy actions of the bulldozers in ``mask`` (R, k) for observations ``obs``
-        (R, k, C, N, N): one forward pass, then each run's stream draws bulldozer by
-        bulldozer; with ``action_masks`` (R, k, A), among the allowed moves only."""
-        self._x.copy_(torch.from_numpy(obs.reshape(self.R, self.k, self.D)))
+        """ε-greedy actions of the bulldozers in ``mask`` (R, W) for observations ``obs``
+        (R, W, *obs): one forward pass, then each run's stream draws column by column
+        (env by env, bulldozer by bulldozer); with ``action_masks`` (R, W, A), among the
+        allowed moves only."""
+        self._x.copy_(torch.from_numpy(obs.reshape(self.R, self.W, self.D)))
         allowed = None if action_masks is None else allowed_moves(action_masks)
         greedy = self.learner.greedy(self._x, None if allowed is None
                                      else torch.from_numpy(allowed))
-        eps = self.lcfg.epsilon(self.episodes_done)
-        for i in range(self.k):
+        eps = self.epsilon()
+        for i in range(self.W):
             col = np.ascontiguousarray(out[:, i])
             self.streams.eps_greedy(np.ascontiguousarray(greedy[:, i]), eps,
                                     np.ascontiguousarray(mask[:, i]), col, N_ACTIONS,
@@ -227,7 +295,8 @@ class Trainer:
         return self._mask if self.masked else None
 
     def start(self) -> None:
-        obs, info = self.env.reset(seed=[stream_seed(s, Stream.ENV) for s in self.seeds])
+        obs, info = self.env.reset(seed=[env_seed(s, e) for s in self.seeds
+                                         for e in range(self.E)])
         self._obs[:] = obs.reshape(self._obs.shape)
         if self.masked:
             self._mask[:] = self._info_masks(info)
@@ -243,106 +312,157 @@ class Trainer:
         return bool(np.all(self.episodes_done >= self.episodes))
 
     def step(self) -> list[tuple[int, int, float, int, bool, bool]]:
-        """One environment step of every playing run; returns the episodes that ended
-        as (run, episode, return, length, died, contained)."""
+        """One environment step of every playing run (E env steps each); returns the
+        episodes that ended as (run, episode, return, length, died, contained)."""
         if not self.started:
             self.start()
         active = self.active
-        acting = active[:, None] & self.alive  # (R, k): bulldozers whose step is a transition
+        acting = active[:, None] & self.alive  # (R, W): bulldozers whose step is a transition
         out = self._env_step()
-        self.episode.add(active, out.team_reward, out.died.any(axis=1))
-        self.env_steps[active] += 1
+        self.episode.add(np.repeat(active, self.E), out.team_reward.reshape(-1),
+                         self._by_env(out.died).any(axis=2).reshape(-1))
+        steps_before = self.env_steps.copy()
+        self.env_steps[active] += self.E
         a2 = self._a2
         a2[:] = 0
         if self.sarsa:  # a' is chosen now (before this step's update), as the authors did
             self._select(out.next_obs, acting & ~out.final, a2, out.next_masks)
         self._store(active, acting, out, a2)
-        self._train(active)
+        self._train(active, steps_before)
         ended = self._end_episodes(active, out)
         self.iteration += 1
         return ended
 
     def _store(self, active: np.ndarray, acting: np.ndarray, out: "EnvStep",
                a2: np.ndarray) -> None:
-        """This step's transitions: one per acting bulldozer, bulldozer by bulldozer;
-        VDN: one joint transition per playing run, with the team reward (every bulldozer
-        alive at the start of the step gets it under reward_sharing="team": the first
-        one's is taken), the team's done (terminated) and the alive masks before
-        (``acting``) and after (those still playing: alive, the episode not over)."""
+        """This step's transitions, env by env: one per acting bulldozer, bulldozer by
+        bulldozer; VDN: one joint transition per playing run, with the team reward
+        (every bulldozer alive at the start of the step gets it under
+        reward_sharing="team": the first one's is taken), the team's done (terminated)
+        and the alive masks before (``acting``) and after (those still playing: alive,
+        the episode not over). With n > 1 they go through the n-step queues."""
+        k, nm = self.k, out.next_masks
         if self.vdn:
-            reward = out.rewards[np.arange(self.R), acting.argmax(axis=1)]
-            self.replay.add(active, self._obs, self.act, reward, out.next_obs, a2,
-                            out.terminated, acting, acting & ~out.final,
-                            next_masks=out.next_masks)
+            for e in range(self.E):
+                c = slice(e * k, (e + 1) * k)
+                reward = out.rewards[:, c][np.arange(self.R), acting[:, c].argmax(axis=1)]
+                step = (self._obs[:, c], self.act[:, c], reward, out.next_obs[:, c], a2[:, c])
+                alive, alive2 = acting[:, c], acting[:, c] & ~out.final[:, c]
+                masks = None if nm is None else nm[:, c]
+                if self.nstep is None:
+                    self.replay.add(active, *step, out.terminated[:, e], alive, alive2,
+                                    next_masks=masks)
+                    continue
+                self._add_nstep(self.nstep.push(e, active, *step, out.terminated[:, e],
+                                                out.done[:, e], alive, alive2, masks))
             return
-        for i in range(self.k):
-            self.replay.add(acting[:, i], self._obs[:, i], self.act[:, i], out.rewards[:, i],
-                            out.next_obs[:, i], a2[:, i], out.final[:, i],
-                            next_masks=None if out.next_masks is None else out.next_masks[:, i])
+        for w in range(self.W):
+            step = (self._obs[:, w], self.act[:, w], out.rewards[:, w], out.next_obs[:, w],
+                    a2[:, w])
+            masks = None if nm is None else nm[:, w]
+            if self.nstep is None:
+                self.replay.add(acting[:, w], *step, out.final[:, w], next_masks=masks)
+                continue
+            ended = out.final[:, w] | out.done[:, w // k]
+            self._add_nstep(self.nstep.push(w, acting[:, w], *step, out.final[:, w], ended,
+                                            next_masks=masks))
+
+    def _add_nstep(self, batches: list[NStepBatch]) -> None:
+        for b in batches:
+            joint = {} if b.alive is None else dict(alive=b.alive, alive2=b.alive2)
+            self.replay.add(b.mask, b.obs, b.actions, b.rewards, b.next_obs, b.next_actions,
+                            b.dones, **joint, next_masks=b.next_masks, boot_steps=b.boot_steps)
 
     def _env_step(self) -> "EnvStep":
-        R, k = self.R, self.k
-        obs, rew, term, trunc, info = self.env.step(self.act.reshape(R * k))
-        died = np.asarray(info["died"], np.bool_).reshape(R, k)
-        alive = (np.asarray(info["alive"], np.bool_).reshape(R, k) if "alive" in info
+        R, E, k = self.R, self.E, self.k
+        obs, rew, term, trunc, info = self.env.step(self.act.reshape(-1))
+        shape = self.act.shape  # (R, W)
+        died = np.asarray(info["died"], np.bool_).reshape(shape)
+        alive = (np.asarray(info["alive"], np.bool_).reshape(shape) if "alive" in info
                  else ~died)  # a one-bulldozer env without the key: alive until it dies
-        rew = np.asarray(rew, np.float64).reshape(R, k)
-        terminated = np.asarray(term, np.bool_).reshape(R, k)[:, 0]
-        truncated = np.asarray(trunc, np.bool_).reshape(R, k)[:, 0]
-        contained = np.asarray(info.get("contained", np.zeros(R * k)), np.bool_).reshape(R, k)[:, 0]
+        rew = np.asarray(rew, np.float64).reshape(shape)
+        terminated = np.asarray(term, np.bool_).reshape(R, E, k)[:, :, 0]
+        truncated = np.asarray(trunc, np.bool_).reshape(R, E, k)[:, :, 0]
+        contained = np.asarray(info.get("contained", np.zeros(R * E * k)),
+                               np.bool_).reshape(R, E, k)[:, :, 0]
+        team = team_reward(rew.reshape(R * E, k), self.alive.reshape(R * E, k)).reshape(R, E)
         return EnvStep(next_obs=obs.reshape(self._obs.shape), rewards=rew.astype(np.float32),
-                       team_reward=team_reward(rew, self.alive),
-                       died=died, alive=alive, final=died | terminated[:, None],
+                       team_reward=team, died=died, alive=alive,
+                       final=died | np.repeat(terminated, k, axis=1),
                        terminated=terminated, done=terminated | truncated, contained=contained,
                        next_masks=self._info_masks(info))
 
-    def _train(self, active: np.ndarray) -> None:
+    def _train(self, active: np.ndarray, steps_before: np.ndarray) -> None:
+        """The minibatch updates this step's env steps are due (module docstring), then
+        the target refreshes."""
         cfg = self.lcfg
-        train = active & (self.replay.sizes() > cfg.batch_size)
-        if train.any():
+        due = (np.floor(self.env_steps * cfg.replay_ratio).astype(np.int64)
+               - np.floor(steps_before * cfg.replay_ratio).astype(np.int64))
+        ready = (active & (self.replay.sizes() > cfg.batch_size)
+                 & (self.env_steps >= cfg.learning_starts))
+        for u in range(int(due.max(initial=0))):
+            train = ready & (due > u)
+            if not train.any():
+                break
             self.replay.sample_into(self.streams, train, self.batch)
             self.learner.update(self.batch, train)
             self.updates += int(train.sum())
         if cfg.target_update_unit == "steps":
-            refresh = active & (self.env_steps % cfg.target_update == 0)
+            tu = cfg.target_update
+            refresh = active & (self.env_steps // tu > steps_before // tu)
             if refresh.any():
                 self.learner.refresh_target(refresh)
 
     def _end_episodes(self, active: np.ndarray, out: "EnvStep") -> list[tuple]:
-        """Log the episodes that ended, reset the runs that have episodes left, and
-        choose every playing bulldozer's next action."""
-        cfg = self.lcfg
-        ended_runs = np.flatnonzero(active & out.done)
-        ended = [(int(r), int(self.episodes_done[r]), float(self.episode.ret[r]),
-                  int(self.episode.length[r]), bool(self.episode.died[r]), bool(out.contained[r]))
-                 for r in ended_runs]
+        """Log the episodes that ended, reset the envs whose episode ended, and choose
+        every playing bulldozer's next action."""
+        ended = self._log_episodes(active, out)
         self._obs, self.alive = out.next_obs.copy(), out.alive.copy()
         if self.masked:
             self._mask[:] = out.next_masks
-        if len(ended_runs):
-            self.episodes_done[ended_runs] += 1
-            self.episode.clear(ended_runs)
-            if cfg.target_update_unit == "episodes":
-                refresh = np.zeros(self.R, np.bool_)
-                refresh[ended_runs] = self.episodes_done[ended_runs] % cfg.target_update == 0
-                if refresh.any():
-                    self.learner.refresh_target(refresh)
+        if self.nstep is not None:  # a finished run's envs play on unrecorded
+            self.nstep.clear(~self.active)
         # every ended episode is reset, a finished run's too: a vector env without
         # autoreset must not step a finished sub-env (a finished run's play is not stored)
         if out.done.any():
-            obs, info = self.env.reset(options={"reset_mask": out.done.copy()})
-            self._obs[out.done] = obs.reshape(self._obs.shape)[out.done]
+            obs, info = self.env.reset(options={"reset_mask": out.done.reshape(-1).copy()})
+            self._by_env(self._obs)[out.done] = self._by_env(obs.reshape(self._obs.shape))[out.done]
             if self.masked:
-                self._mask[out.done] = self._info_masks(info)[out.done]
-            self.alive[out.done] = True
-        reset = out.done & self.active
+                self._by_env(self._mask)[out.done] = self._by_env(self._info_masks(info))[out.done]
+            self._by_env(self.alive)[out.done] = True
+        reset = np.repeat(out.done & self.active[:, None], self.k, axis=1)  # (R, W)
         playing = self.active[:, None] & self.alive
         if self.sarsa:
             self.act[:] = self._a2
             if reset.any():
-                self._select(self._obs, reset[:, None] & self.alive, self.act, self._masks_now)
+                self._select(self._obs, reset & self.alive, self.act, self._masks_now)
         else:
             self._select(self._obs, playing, self.act, self._masks_now)
+        return ended
+
+    def _log_episodes(self, active: np.ndarray, out: "EnvStep") -> list[tuple]:
+        """The episodes that ended on this step in the playing runs' envs, env by env,
+        each counted against its run's budget (those past it are dropped), and the
+        per-episode target refreshes."""
+        cfg = self.lcfg
+        ended, before = [], self.episodes_done.copy()
+        for r in np.flatnonzero(active & out.done.any(axis=1)):
+            for e in np.flatnonzero(out.done[r]):
+                f = r * self.E + e
+                if self.episodes_done[r] < self.episodes:
+                    ended.append((int(r), int(self.episodes_done[r]), float(self.episode.ret[f]),
+                                  int(self.episode.length[f]), bool(self.episode.died[f]),
+                                  bool(out.contained[r, e])))
+                    self.episodes_done[r] += 1
+                self.episode.clear(f)
+        finished = active & ~self.active
+        if self.E > 1 and finished.any():  # their other envs' episodes are dropped
+            self.episode.clear(np.repeat(finished, self.E))
+        if ended and cfg.target_update_unit == "episodes":
+            tu = cfg.target_update
+            refresh = self.episodes_done // tu > before // tu
+            if refresh.any():
+                self.learner.refresh_target(refresh)
         return ended
 
     # -- state -----------------------------------------------------------------------------
@@ -350,9 +470,13 @@ class Trainer:
         if not hasattr(self.env, "state_dict"):
             raise TrainerError(f"{type(self.env).__name__} has no state_dict(): a run on it "
                                "cannot be checkpointed")
-        masks = dict(action_masks=self._mask.copy()) if self.masked else {}
+        extra = dict(action_masks=self._mask.copy()) if self.masked else {}
+        if self.E > 1:  # (states of one env per run stay as they were)
+            extra["envs_per_run"] = self.E
+        if self.nstep is not None:
+            extra["nstep"] = self.nstep.state_dict()
         return dict(
-            **masks,
+            **extra,
             seeds=list(self.seeds), episodes=self.episodes, iteration=self.iteration,
             started=self.started, updates=self.updates,
             episodes_done=self.episodes_done.copy(), env_steps=self.env_steps.copy(),
@@ -368,13 +492,22 @@ class Trainer:
     def load_state_dict(self, d: dict) -> None:
         if list(d["seeds"]) != self.seeds or int(d["episodes"]) != self.episodes:
             raise TrainerError("the state was saved for other seeds or episode count")
+        if int(d.get("envs_per_run", 1)) != self.E:
+            raise TrainerError(f"the state was saved with {int(d.get('envs_per_run', 1))} "
+                               f"env(s) per run, this trainer plays {self.E}")
         if np.shape(d["obs"]) != self._obs.shape:
             raise TrainerError(f"the state was saved for observations of shape "
                                f"{np.shape(d['obs'])}, this trainer's are {self._obs.shape} "
                                "(another grid, planes or number of bulldozers)")
+        if (self.nstep is not None) != ("nstep" in d):
+            raise TrainerError("the state was saved " + ("without" if self.nstep else "with")
+                               + " n-step queues, this trainer has "
+                               + (f"n_step={self.lcfg.n_step}" if self.nstep else "none"))
         try:  # first: nothing is restored from a state of another replay or network
             self.replay.check_state(d["replay"])  # another mixer, capacity, ...
             self.learner.load_state_dict(d["learner"])  # a CNN checkpoint as an MLP, ...
+            if self.nstep is not None:
+                self.nstep.load_state_dict(d["nstep"])
         except ValueError as e:
             raise TrainerError(str(e)) from None
         self.iteration = int(d["iteration"])
@@ -397,32 +530,45 @@ class Trainer:
             raise TrainerError(str(e)) from None
 
 
+def env_seed(seed: int, env: int) -> int:
+    """The reset seed of env ``env`` of run seed ``seed``: env 0's is the run's
+    :data:`Stream.ENV` seed (a run of one env is seeded as it always was), env e > 0's
+    its own stream derived from it."""
+    if env == 0:
+        return stream_seed(seed, Stream.ENV)
+    return derive_seed(stream_words(seed, Stream.ENV) + [int(env)], bits=63)
+
+
 @dataclass
 class EnvStep:
-    """One step of the vector env, shaped (R, k) per bulldozer and (R,) per run."""
+    """One step of the vector env, shaped (R, W) per bulldozer (column e·k + i) and
+    (R, E) per env."""
 
-    next_obs: np.ndarray     # (R, k, C, N, N)
-    rewards: np.ndarray      # (R, k) float32, each bulldozer's
-    team_reward: np.ndarray  # (R,) the team's reward (rollout.team_reward): the return's step
-    died: np.ndarray         # (R, k) entered fire on this step
-    alive: np.ndarray        # (R, k) alive after it
-    final: np.ndarray        # (R, k) this bulldozer's last transition: it died or the episode terminated
-    terminated: np.ndarray   # (R,) the episode terminated (fire out or every bulldozer dead)
-    done: np.ndarray         # (R,) the episode ended (terminated or truncated)
-    contained: np.ndarray    # (R,) the containment reward has been paid
-    next_masks: np.ndarray | None = None  # (R, k, A) bool: next_obs's action masks (masked)
+    next_obs: np.ndarray     # (R, W, *obs)
+    rewards: np.ndarray      # (R, W) float32, each bulldozer's
+    team_reward: np.ndarray  # (R, E) the team's reward (rollout.team_reward): the return's step
+    died: np.ndarray         # (R, W) entered fire on this step
+    alive: np.ndarray        # (R, W) alive after it
+    final: np.ndarray        # (R, W) this bulldozer's last transition: it died or the episode terminated
+    terminated: np.ndarray   # (R, E) the episode terminated (fire out or every bulldozer dead)
+    done: np.ndarray         # (R, E) the episode ended (terminated or truncated)
+    contained: np.ndarray    # (R, E) the containment reward has been paid
+    next_masks: np.ndarray | None = None  # (R, W, A) bool: next_obs's action masks (masked)
 
 
-def check_env(env, n_runs: int) -> int:
-    """The bulldozers per run of ``env``, after checking that it can host ``n_runs`` runs:
-    a Gymnasium vector env with ``n_runs * k`` sub-envs (``k = env.n_agents``, 1 when
-    absent; sub-env ``r * k + i`` is bulldozer i of run r), ``Discrete(4)`` actions,
-    autoreset ``Disabled`` (a run is reset only while it has episodes to play:
-    ``reset(options={"reset_mask": (n_runs,) bool})``) and ``info["died"]``."""
+def check_env(env, n_runs: int, envs_per_run: int = 1) -> int:
+    """The bulldozers per env of ``env``, after checking that it can host ``n_runs`` runs
+    of ``envs_per_run`` E envs: a Gymnasium vector env with ``n_runs * E * k`` sub-envs
+    (``k = env.n_agents``, 1 when absent; sub-env ``(r * E + e) * k + i`` is bulldozer i
+    of env e of run r), ``Discrete(4)`` actions, autoreset ``Disabled`` (an env is reset
+    only when its episode has ended: ``reset(options={"reset_mask": (n_runs * E,)
+    bool})``) and ``info["died"]``."""
     k = int(getattr(env, "n_agents", 1))
-    if env.num_envs != n_runs * k:
-        raise TrainerError(f"the env has {env.num_envs} sub-envs; {n_runs} runs of {k} "
-                           f"bulldozer(s) need {n_runs * k}")
+    E = int(envs_per_run)
+    if env.num_envs != n_runs * E * k:
+        envs = f"{n_runs} runs" if E == 1 else f"{n_runs} runs of {E} envs"
+        raise TrainerError(f"the env has {env.num_envs} sub-envs; {envs} of {k} "
+                           f"bulldozer(s) need {n_runs * E * k}")
     mode = getattr(env, "autoreset_mode", env.metadata.get("autoreset_mode"))
     if mode is not AutoresetMode.DISABLED:
         raise TrainerError(f"the env's autoreset mode is {mode}; the trainer resets runs "

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from baselines.learning.config import LearnerConfig
+from baselines.learning.config import LEARNER_PRESETS, LearnerConfig
 from baselines.runs.folder import RUN_FORMAT, RunError
 from ffire_marl.config import FireConfig
 
@@ -85,19 +85,31 @@ class RunConfig:
     threads: int = 1
     command: tuple[str, ...] | None = None
     version: str | None = None
+    learner_preset: str = "paper"
+    """The ``LEARNER_PRESETS`` name the learner was built from (``ffire train
+    --learner-preset``); written only when not ``paper``, so a paper run's file is as it
+    always was and one without the key reads as ``paper``."""
+
+    def __post_init__(self):
+        if self.learner_preset not in LEARNER_PRESETS:
+            raise RunError(f"learner_preset: unknown preset {self.learner_preset!r}; choose "
+                           f"from {tuple(LEARNER_PRESETS)}")
 
     @property
     def algo(self) -> str:
         return self.learner.algo
 
     def to_dict(self) -> dict:
-        """The ``config.json`` content (its keys in their order of old)."""
+        """The ``config.json`` content (its keys in their order of old; ``learner_preset``
+        after ``learner``, when not ``paper``)."""
+        preset = {} if self.learner_preset == "paper" else {"learner_preset": self.learner_preset}
         return {
             "format": RUN_FORMAT,
             "version": self.version,
             "algo": self.algo,
             "fire_config": self.fire.to_dict(),
             "learner": self.learner.to_dict(),
+            **preset,
             "seeds": [int(s) for s in self.seeds],
             "episodes": int(self.episodes),
             "demos": self.demos.to_dict(),
@@ -117,17 +129,19 @@ class RunConfig:
                        DemoSource.from_dict(d.get("demos")), int(d.get("workers", 1)),
                        int(d.get("checkpoint_every", 500)), int(d.get("threads", 1)),
                        tuple(d["command"]) if d.get("command") is not None else None,
-                       d.get("version"))
+                       d.get("version"), d.get("learner_preset", "paper"))
         except (KeyError, TypeError, ValueError) as e:
             raise RunError(f"a run config that cannot be read: {e!r}") from None
 
 
 def run_config(fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
                demos: DemoSource, checkpoint_every: int = 500, threads: int = 1,
-               workers: int = 1, command: list[str] | None = None) -> dict:
+               workers: int = 1, command: list[str] | None = None,
+               learner_preset: str = "paper") -> dict:
     """The ``config.json`` content of a new training run (this version's)."""
     from ffire_marl import __version__
 
     return RunConfig(fire, learner, tuple(seeds), int(episodes), demos,
                      min(workers, len(seeds)), checkpoint_every, threads,
-                     tuple(command) if command is not None else None, __version__).to_dict()
+                     tuple(command) if command is not None else None, __version__,
+                     learner_preset).to_dict()

@@ -55,7 +55,8 @@ def progress_stats(episodes_done, env_steps, updates: int, lcfg: LearnerConfig, 
     and the run's elapsed time over all invocations."""
     episodes_done = np.asarray(episodes_done)
     return dict(episodes=int(episodes_done.sum()), env_steps=int(np.sum(env_steps)),
-                updates=int(updates), eps=float(np.mean(lcfg.epsilon(episodes_done))),
+                updates=int(updates), eps=float(np.mean(lcfg.epsilon(
+                    np.asarray(env_steps) if lcfg.epsilon_per_step else episodes_done))),
                 wall_s=float(wall_s), elapsed_s=float(elapsed_s), finished=bool(finished))
 
 
