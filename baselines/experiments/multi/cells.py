@@ -26,7 +26,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 
-from baselines.learning.config import LearnerConfig
+from baselines.learning.config import LearnerConfig, learner_preset
 from ffire_marl.config import FireConfig
 
 BENCHMARK_SCENARIOS: dict[str, dict] = {
@@ -46,6 +46,7 @@ class Learner:
     label: str         # as the report prints it
     kind: str          # "heuristic" | "value" | "benchmarl"
     options: tuple = ()  # (key, value) pairs: the LearnerConfig changes, the heuristic, ...
+    fire: tuple = ()   # (key, value) pairs: the FireConfig changes the learner needs (its view)
     grid_sizes: tuple = (14, 20)  # the N it runs on
     bulldozers: tuple = (1, 2, 4)  # the k it runs on
     cut: tuple = ()    # (scenario, N, k) of those that the budget cut
@@ -78,6 +79,18 @@ LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
             grid_sizes=(14,), bulldozers=(2,)),
     Learner("mappo", "MAPPO (BenchMARL)", "benchmarl", (("algorithm", "mappo"),), grid_sizes=(14,)),
     Learner("qmix", "QMIX (BenchMARL)", "benchmarl", (("algorithm", "qmix"),), grid_sizes=(14,)),
+    # issue 31's learners (docs/baselines.md, "The modern preset"): masked, today's DQN
+    # practice, team demonstrations kept with DQfD's margin loss; the CNN on a 13 x 13
+    # egocentric window, so one set of weights runs on any N
+    Learner("mdq", "modern Dueling Q (MLP)", "value",
+            (("algo", "dueling-q"), ("preset", "modern"), ("demo_margin_weight", 1.0)),
+            grid_sizes=(14,)),
+    Learner("mdq-cnn", "modern Dueling Q (egocentric CNN)", "value",
+            (("algo", "dueling-q"), ("preset", "modern"), ("demo_margin_weight", 1.0),
+             ("net", "cnn-flat"), ("activation", "sigmoid"), ("hidden_layers", 1),
+             ("hidden", 256)),
+            fire=(("observation_view", "egocentric"), ("view_radius", 6)),
+            grid_sizes=(14,), bulldozers=(1,)),
 )}
 
 GRID_SIZES = (14, 20, 32)
@@ -161,18 +174,20 @@ def cell_fire_config(cell: Cell, changes: dict | None = None) -> FireConfig:
     if learner.kind != "heuristic" and cell.n_bulldozers > 1:
         fields["observation_planes"] = tuple(fields.get("observation_planes", ())) + ("agent_id",)
     fields.update(grid_size=cell.grid_size, n_bulldozers=cell.n_bulldozers,
-                  max_cycles=2 * cell.grid_size ** 2)
+                  max_cycles=2 * cell.grid_size ** 2, **dict(learner.fire))
     fields.update(changes or {})
     return FireConfig.from_scenario(scenario, **fields)
 
 
 def learner_config(cell: Cell, changes: dict | None = None) -> LearnerConfig:
-    """A value learner's config: its algorithm with the learner's changes, then ``changes``."""
+    """A value learner's config: its algorithm under its learner preset (the paper's by
+    default) with the learner's changes, then ``changes``."""
     learner = LEARNERS[cell.learner]
     if learner.kind != "value":
         raise ValueError(f"{cell.learner} is not a value learner")
-    fields = {k: v for k, v in learner.options if k != "algo"}
-    return LearnerConfig.for_algo(learner.option("algo"), **{**fields, **(changes or {})})
+    fields = {k: v for k, v in learner.options if k not in ("algo", "preset")}
+    return learner_preset(learner.option("preset", "paper"), learner.option("algo"),
+                          **{**fields, **(changes or {})})
 
 
 def cell_identity(cell: Cell, protocol: Protocol, options: dict) -> dict:

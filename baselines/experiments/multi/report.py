@@ -215,7 +215,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
             lines += [f"![learning curves, {scenario}](figures/multi/curves_{scenario}.png)", ""]
     lines += ["## The best learned team beside the team heuristic", "",
               *gifs(results, root, folder, copy_to, figures),
-              "## Cost", "", *cost(results, spec, len(cells()))]
+              "## Cost", "", *cost(results, spec, len(spec["cells"]) if spec else len(cells()))]
     out = docs / REPORT
     out.write_text("\n".join(lines) + "\n")
     return out
