@@ -48,7 +48,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -180,17 +179,9 @@ class StackedCNNFlat(FlatLayout):
         with torch.no_grad():
             return self._q(self.views(params), x)
 
-    def run_q_function(self, params: torch.Tensor, r: int):
-        """Run r's Q-function alone, ``q(x (n, C·S·S) float32 ndarray) -> (n, A) ndarray``,
-        on a copy of its parameters (row r of ``params``)."""
-        net = StackedCNNFlat(1, self.n_planes, self.n_inputs, self.hidden, self.n_actions,
+    def single_run(self) -> "StackedCNNFlat":
+        return StackedCNNFlat(1, self.n_planes, self.n_inputs, self.hidden, self.n_actions,
                              self.dueling, self.channels)
-        row = params[r].reshape(1, -1).contiguous().clone()
-
-        def q(x: np.ndarray) -> np.ndarray:
-            return net.q_values(row, torch.from_numpy(x).reshape(1, len(x), -1))[0].numpy()
-
-        return q
 
     def backward(self, params: torch.Tensor, cache: FlatCNNCache, grad_q: torch.Tensor,
                  out: torch.Tensor | None = None) -> torch.Tensor:

@@ -93,6 +93,22 @@ class FlatLayout:
         self._views[key] = (flat, out)
         return out
 
+    def single_run(self) -> "FlatLayout":
+        """This net's shapes for one run (:meth:`run_q_function`'s)."""
+        raise NotImplementedError
+
+    def run_q_function(self, params: torch.Tensor, r: int):
+        """Run r's Q-function alone, ``q(x (n, inputs) float32 ndarray) -> (n, A)
+        ndarray``, on a copy of its parameters (row r of ``params``)."""
+        net = self.single_run()
+        row = params[r].reshape(1, -1).contiguous().clone()
+
+        def q(x: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return net.q_values(row, torch.from_numpy(x).reshape(1, len(x), -1))[0].numpy()
+
+        return q
+
     def cut(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
         """:meth:`views` without the cache (for a tensor that lives one call)."""
         if flat.dim() != 2 or flat.shape[1] != self.n_params:
@@ -193,18 +209,9 @@ class StackedMLP(FlatLayout):
     def q_values(self, params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         return self.forward(params, x)[0]
 
-    def run_q_function(self, params: torch.Tensor, r: int):
-        """Run r's Q-function alone, ``q(x (n, in) float32 ndarray) -> (n, A) ndarray``,
-        on a copy of its parameters (row r of ``params``)."""
-        net = StackedMLP(1, self.n_inputs, self.hidden, self.n_actions, self.dueling,
-                         self.activation, self.hidden_layers)
-        row = params[r].reshape(1, -1).contiguous().clone()
-
-        def q(x: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                return net.q_values(row, torch.from_numpy(x).reshape(1, len(x), -1))[0].numpy()
-
-        return q
+    def single_run(self) -> "StackedMLP":
+        return StackedMLP(1, self.n_inputs, self.hidden, self.n_actions, self.dueling,
+                          self.activation, self.hidden_layers)
 
     def backward(self, params: torch.Tensor, cache: ForwardCache, grad_q: torch.Tensor,
                  out: torch.Tensor | None = None) -> torch.Tensor:
