@@ -15,8 +15,7 @@ from baselines.learning.replay import StackedReplay
 
 def replay_contents(replay: StackedReplay, run: int) -> dict[str, np.ndarray]:
     """Run ``run``'s transitions, oldest first, unpacked."""
-    n = int(replay.sizes()[run])
-    slots = (replay._starts()[run] + np.arange(n)) % replay._mods()[run]
+    slots = replay.logical_slots(run)
     unpack = lambda b: np.unpackbits(b, axis=-1)[:, :replay.obs_dim]  # noqa: E731
     return dict(obs=unpack(replay.s[run, slots]), actions=replay.a[run, slots].copy(),
                 rewards=replay.r[run, slots].copy(), next_obs=unpack(replay.s2[run, slots]),
