@@ -14,6 +14,9 @@ from baselines.agents.rollout import EpisodeLog, run_episodes
 from baselines.agents.team import TeamPolicy
 from baselines.cli import main as cli
 from baselines.experiments.multi import figures as multi_figures
+from baselines.experiments.generated import block_body, read_block
+from baselines.experiments.multi.ablations import table as ablation_table
+from baselines.experiments.multi.ablations import variants as ablation_variants
 from baselines.experiments.multi.benchmark import benchmark, eval_seed
 from baselines.experiments.multi.cells import LEARNERS, Cell, Protocol, cell_fire_config, cells
 from baselines.experiments.multi.report import REPORT, cost, write_multi_report
@@ -37,7 +40,11 @@ def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
     assert {c.grid_size for c in all_cells if c.learner in ("mappo", "dq", "vdn-ds")} == {14}
     assert {c.grid_size for c in all_cells if c.learner == "ds"} == {14, 20}
     assert "wildland-wind_N20_k4_ds" in names and "paper_N20_k4_ds" not in names  # the cut
-    assert len(names) == len(all_cells) == 71
+    # the first edition's 71 cells, and issue 31's learners on 14 x 14 (the CNN at k = 1)
+    assert len(names) == len(all_cells) == 71 + 6 + 2
+    assert {c.name for c in all_cells if c.learner.startswith("mdq")} == {
+        f"{s}_N14_k{k}_mdq" for s in ("wildland-wind", "paper") for k in (1, 2, 4)} | {
+        f"{s}_N14_k1_mdq-cnn" for s in ("wildland-wind", "paper")}
     kinds = [LEARNERS[c.learner].kind for c in all_cells]
     assert kinds.index("value") > len(kinds) - 1 - kinds[::-1].index("heuristic")  # heuristics first
 
@@ -179,6 +186,30 @@ def test_return_against_k_names_every_learner_when_the_last_panel_has_only_heuri
     pyplot().close(figs[0])
     assert [[t.get_text() for t in lg.get_texts()] for lg in legends] == [
         ["team heuristic", "shared Dueling-SARSA"]]
+
+
+def test_the_committed_ablation_tables_regenerate_from_the_committed_results():
+    for root in sorted(p for p in (DOCS / "results" / "ablations").iterdir() if p.is_dir()):
+        block = read_block(DOCS / "baselines.md", f"ablations: {root.name}")
+        assert block == block_body(ablation_table(root.relative_to(DOCS.parent)))
+
+
+def test_an_ablation_is_named_by_the_options_only_it_changed(tmp_path):
+    src = DOCS / "results" / "ablations" / "wind_k1_ds"
+    for name in ("control", "bounded"):
+        shutil.copytree(src / name, tmp_path / name)
+    labels = [label for label, _ in ablation_variants(tmp_path)]
+    assert labels == ["none (control)", '`replay_mode="bounded"`']
+    rows = ablation_table(tmp_path)[2:4]
+    assert rows[0].startswith("| none (control) | wildland-wind 14×14, k = 1, shared Dueling-SARSA |")
+    with pytest.raises(ValueError, match="no variant folders"):
+        ablation_variants(tmp_path / "control" / "results")
+
+
+def test_cli_report_ablations_needs_a_page(capsys):
+    assert cli(["report", str(DOCS / "results" / "ablations" / "wind_k1_ds"),
+                "--suite", "ablations"]) == 2
+    assert "--page" in capsys.readouterr().err
 
 
 def test_the_cost_line_by_hand():

@@ -1,7 +1,9 @@
 """``ffire report DIR``: Tables II–VII and Fig. 4 of a reproduce folder beside the
 paper's (:mod:`baselines.experiments.paper.report`); with ``--suite multi``, the
 multi-bulldozer benchmark's report of a benchmark folder
-(:mod:`baselines.experiments.multi.report`)."""
+(:mod:`baselines.experiments.multi.report`); with ``--suite ablations``, the table of a
+folder of benchmark variants written into a page's generated block
+(:mod:`baselines.experiments.multi.ablations`)."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-SUITES = ("paper", "multi")
+SUITES = ("paper", "multi", "ablations")
 AUTHORS = Path("docs/results/authors")  # where `ffire authors` writes by default
 SUMMARY_BLOCK = "reproduction-summary"
 
@@ -20,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a `ffire reproduce` or `ffire benchmark` folder (or its results folder)")
     parser.add_argument("--suite", choices=SUITES, default="paper",
                         help="'paper' (default): reproduction.md of a reproduce folder; "
-                             "'multi': multi_bulldozer.md of a benchmark folder")
+                             "'multi': multi_bulldozer.md of a benchmark folder; 'ablations': "
+                             "the table of a folder of benchmark variants, into --page")
     parser.add_argument("--docs", default="docs", help="where the report and figures/ go")
     parser.add_argument("--authors", metavar="DIR", default=None,
                         help="paper suite: the authors' logged runs (`ffire authors`'s folder) to "
@@ -28,10 +31,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--readme", metavar="FILE", default=None,
                         help="paper suite: also rewrite this page's generated block "
                              f"'{SUMMARY_BLOCK}' (the README's summary), linking the report")
+    parser.add_argument("--page", metavar="FILE", default=None,
+                        help="ablations suite: the page whose generated block "
+                             "'ablations: NAME' (NAME: DIR's folder name) gets the table")
 
 
 def main(args: argparse.Namespace) -> int:
     try:
+        if args.suite == "ablations":
+            out = _ablations(args)
+            print(f"wrote the table of {args.dir} into {out}")
+            return 0
         if args.suite == "multi":
             from baselines.experiments.multi.report import write_multi_report
 
@@ -43,6 +53,17 @@ def main(args: argparse.Namespace) -> int:
         return 2
     print(f"wrote {out} and its figures in {Path(args.docs) / 'figures'}")
     return 0
+
+
+def _ablations(args: argparse.Namespace) -> Path:
+    from baselines.experiments.generated import write_block
+    from baselines.experiments.multi.ablations import table
+
+    if args.page is None:
+        raise ValueError("--suite ablations needs --page FILE (the page to write the table into)")
+    root = Path(args.dir)
+    write_block(args.page, f"ablations: {root.resolve().name}", table(root))
+    return Path(args.page)
 
 
 def _paper(args: argparse.Namespace) -> Path:

@@ -45,28 +45,28 @@ def load_cells(root: Path) -> tuple[list[dict], Path]:
     return out, folder
 
 
-def _num(x, fmt="{:.1f}") -> str:
+def format_number(x, fmt="{:.1f}") -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
 
 
-def _mean(values) -> float:
+def mean_of_known(values) -> float:
     v = [x for x in values if x is not None]
     return float(np.mean(v)) if v else math.nan
 
 
-def _ci(values) -> str:
+def format_ci(values) -> str:
     st = seed_stats(values)
     ci = "" if math.isnan(st["ci_low"]) else f" [{st['ci_low']:.0f}, {st['ci_high']:.0f}]"
     return f"{st['mean']:.0f}{ci}"
 
 
 def cell_row(r: dict) -> str:
-    return (f"| {LEARNERS[r['learner']].label} | {r['n_bulldozers']} | {_ci(r['final_mean'])} "
-            f"| {_num(_mean(r['eval_return']), '{:.0f}')} "
-            f"| {_num(_mean(r['containment_rate']), '{:.0%}')} "
-            f"| {_num(_mean(r['steps_to_containment']))} "
-            f"| {_num(_mean(r['death_rate']), '{:.0%}')} "
-            f"| {_num(_mean(r['undamaged_fraction']), '{:.0%}')} | {r['wall_s'] / 60:.1f} |")
+    return (f"| {LEARNERS[r['learner']].label} | {r['n_bulldozers']} | {format_ci(r['final_mean'])} "
+            f"| {format_number(mean_of_known(r['eval_return']), '{:.0f}')} "
+            f"| {format_number(mean_of_known(r['containment_rate']), '{:.0%}')} "
+            f"| {format_number(mean_of_known(r['steps_to_containment']))} "
+            f"| {format_number(mean_of_known(r['death_rate']), '{:.0%}')} "
+            f"| {format_number(mean_of_known(r['undamaged_fraction']), '{:.0%}')} | {r['wall_s'] / 60:.1f} |")
 
 
 def tables(results: list[dict]) -> list[str]:
@@ -92,7 +92,7 @@ def headline(results: list[dict], scenario: str, n: int) -> list[str]:
         by_k = {r["n_bulldozers"]: r for r in rows if r["learner"] == name}
         if by_k:
             lines.append(f"| {learner.label} | " + " | ".join(
-                _ci(by_k[k]["final_mean"]) if k in by_k else "–" for k in ks) + " |")
+                format_ci(by_k[k]["final_mean"]) if k in by_k else "–" for k in ks) + " |")
     return lines + [""]
 
 
@@ -121,7 +121,7 @@ def beats_team(results: list[dict]) -> list[str]:
         verdict = ("**beats it**" if beats else
                    "does not beat it" if st["ci_high"] < tm else "cannot be told apart from it")
         lines.append(f"- {s}, {n}×{n}, k = {k}: the best learner, {LEARNERS[best['learner']].label} "
-                     f"({_ci(best['final_mean'])}), {verdict} (team heuristic {tm:.0f}).")
+                     f"({format_ci(best['final_mean'])}), {verdict} (team heuristic {tm:.0f}).")
     if not lines:
         return ["No cell with a learner has run yet."]
     if not any_beats:
@@ -132,13 +132,13 @@ def beats_team(results: list[dict]) -> list[str]:
 def _best_learned(results: list[dict], scenario: str) -> dict | None:
     """The learned cell of ``scenario`` closest to (or furthest above) the team heuristic
     of its (N, k), by greedy return."""
-    team = {(r["grid_size"], r["n_bulldozers"]): _mean(r["eval_return"]) for r in results
+    team = {(r["grid_size"], r["n_bulldozers"]): mean_of_known(r["eval_return"]) for r in results
             if r["scenario"] == scenario and r["learner"] == "team"}
     learned = [r for r in results if r["scenario"] == scenario and r["learner_kind"] != "heuristic"
                and (r["grid_size"], r["n_bulldozers"]) in team]
     if not learned:
         return None
-    return max(learned, key=lambda r: _mean(r["eval_return"]) - team[(r["grid_size"], r["n_bulldozers"])])
+    return max(learned, key=lambda r: mean_of_known(r["eval_return"]) - team[(r["grid_size"], r["n_bulldozers"])])
 
 
 def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: Path) -> list[str]:
