@@ -8,7 +8,7 @@ from ffire_marl import forest_fire_v0  # noqa: E402  (PettingZoo: parallel_env /
 from ffire_marl.gym_env import ENV_ID, ForestFireEnv  # noqa: E402
 from ffire_marl.vector_env import ForestFireVectorEnv  # noqa: E402
 
-__version__ = "0.4.0"
+__version__ = "0.5.0"
 __all__ = [
     "ENV_ID",
     "FireConfig",

@@ -185,6 +185,9 @@ gives the same episode as the Gymnasium env and as ``FireCore(seed=seed)``);
   (they raised); ``state()`` has a plane per bulldozer and optional ``state_planes``;
   ``infos[a]["alive"]``; the ``agent_id`` planes; for k > 1 a death on the containment
   step costs its penalty. k = 1 gives the same episodes and rewards bit for bit.
+* v0, ffire_marl 0.5.0: ``observation_view="egocentric"`` (and ``view_radius``): each
+  bulldozer's planes re-centred on it, with an ``outside`` plane; the global view gives
+  the same episodes bit for bit.
 """
 
 from __future__ import annotations
