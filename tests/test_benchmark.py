@@ -163,6 +163,22 @@ def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
             assert (tmp_path / part.split(")")[0]).exists()
 
 
+def test_a_page_below_the_docs_folder_regenerates_and_says_how(tmp_path):
+    """The modern learners' page (issue 31) lives below docs/: its header names its own
+    results and --docs, and its link to the guide climbs to it."""
+    page = DOCS / "results" / "modern_learners"
+    docs = tmp_path / "docs"
+    shutil.copytree(page, docs / "results" / "modern_learners")
+    (docs / "baselines.md").write_text("# the guide\n")
+    out = write_multi_report(docs / "results" / "modern_learners" / "results" / "multi",
+                             docs / "results" / "modern_learners")
+    text = out.read_text()
+    assert text == (page / REPORT).read_text()
+    assert ("`ffire report docs/results/modern_learners/results/multi --suite multi --docs "
+            "docs/results/modern_learners`") in text
+    assert "](../../baselines.md#" in text
+
+
 def test_the_readme_links_the_report_and_copies_none_of_its_rows():
     """Pasted tables drifted from the page: the README links it instead (tests/test_docs.py
     checks its links and that it types no figure by hand)."""
