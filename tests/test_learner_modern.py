@@ -497,3 +497,18 @@ def test_modern_updates_on_segments_round_exactly_as_the_whole_stack(mixer, monk
     for a, b in zip(*out):
         assert torch.equal(a, b)
     assert not torch.equal(out[0][0], learner("q", R, D).online)
+
+
+def test_the_modern_preset_leaves_a_cnn_the_paper_s_mlp_only_fields():
+    """--learner-preset modern --net cnn-flat works: the preset's ReLU and two layers are
+    the MLP's, so a CNN keeps the defaults (given explicitly they are refused)."""
+    from baselines.learning.config import learner_preset
+
+    cnn = learner_preset("modern", "dueling-q", net="cnn-flat")
+    assert (cnn.net, cnn.activation, cnn.hidden_layers, cnn.double_q) == ("cnn-flat", "sigmoid", 1, True)
+    assert learner_preset("modern", "dueling-q").activation == "relu"
+    assert learner_preset("modern", "sarsa").double_q is False
+    with pytest.raises(ValueError, match="activation and hidden_layers are the MLP's"):
+        learner_preset("modern", "q", net="cnn", activation="relu")
+    with pytest.raises(ValueError, match="unknown learner preset 'fancy'"):
+        learner_preset("fancy")

@@ -241,6 +241,9 @@ def learner_preset(name: str, algo: str = "q", **changes) -> LearnerConfig:
     fields = dict(LEARNER_PRESETS[name])
     if algo in ALGOS and ALGOS[algo][0] == "sarsa":
         fields.pop("double_q", None)  # SARSA has no max for double Q to decouple
+    if changes.get("net", fields.get("net", "mlp")) != "mlp":
+        for mlp_only in ("activation", "hidden_layers"):  # a CNN takes neither
+            fields.pop(mlp_only, None)
     return LearnerConfig.for_algo(algo, **{**fields, **changes})
 
 

@@ -87,10 +87,9 @@ LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
             grid_sizes=(14,)),
     Learner("mdq-cnn", "modern Dueling Q (egocentric CNN)", "value",
             (("algo", "dueling-q"), ("preset", "modern"), ("demo_margin_weight", 1.0),
-             ("net", "cnn-flat"), ("activation", "sigmoid"), ("hidden_layers", 1),
-             ("hidden", 256)),
+             ("net", "cnn-flat"), ("hidden", 256)),
             fire=(("observation_view", "egocentric"), ("view_radius", 6)),
-            grid_sizes=(14,), bulldozers=(1,)),
+            grid_sizes=(14,)),
 )}
 
 GRID_SIZES = (14, 20, 32)
