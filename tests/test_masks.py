@@ -262,3 +262,32 @@ def test_train_evaluate_and_show_apply_the_runs_mask(tmp_path, capsys):
         assert trained(checkpoint)[0].masked is True
         assert cli.main(["show", "--checkpoint", str(checkpoint), "--gif", "", "--png", "",
                          "--every", "1000"]) == 0
+
+
+def test_evaluate_plays_an_egocentric_cnn_on_another_grid_size_with_the_same_weights(
+        tmp_path, capsys):
+    """One set of weights on two grids: the cropped egocentric view has one shape on
+    every N; the global view of another N is refused, naming the shapes."""
+    from baselines import cli
+
+    ego, flat = tmp_path / "ego", tmp_path / "flat"
+    common = ["train", "--algo", "dueling-q", "--demos", "2", "--seeds", "2", "--episodes", "2",
+              "--workers", "1", "--action-mask", "--no-progress", "--grid-size", "8"]
+    assert cli.main(common + ["--net", "cnn-flat", "--observation-view", "egocentric",
+                              "--view-radius", "2", "--out", str(ego)]) == 0
+    assert cli.main(common + ["--out", str(flat)]) == 0
+    capsys.readouterr()
+    reports = {}
+    for n in (None, 8, 11):
+        grid = [] if n is None else ["--grid-size", str(n), "--max-cycles", "50"]
+        assert cli.main(["evaluate", str(ego), "--episodes", "16", "--json", "--no-progress"]
+                        + grid) == 0
+        reports[n] = json.loads(capsys.readouterr().out.splitlines()[0])
+    assert reports[11]["config"]["grid_size"] == 11 and reports[11]["config"]["max_cycles"] == 50
+    assert reports[11]["trained_config"]["grid_size"] == 8
+    assert reports[11]["over_runs"]["death_rate"] == 0.0
+    assert reports[None]["config"] == reports[None]["trained_config"]
+    assert reports[None]["config"]["max_cycles"] != 50  # the flags changed the played fire
+    assert cli.main(["evaluate", str(flat), "--grid-size", "11", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "trained on observations of shape" in err and "grid_size=11" in err

@@ -6,7 +6,9 @@ over runs and the best run. ``--json`` prints one JSON object instead; ``--gif F
 records one greedy episode of the best (or ``--gif-run``) run, and ``--save-policy FILE``
 writes that run's network as a policy file (``ffire show --checkpoint FILE`` plays it).
 A run trained with ``--action-mask`` is evaluated with the mask too (its greedy action
-is the best allowed move).
+is the best allowed move). ``--grid-size N`` (and ``--max-cycles``) play the same networks
+on another grid: a run trained on an egocentric view with a ``--view-radius`` sees
+observations of one shape on every N, so one set of weights plays them all.
 """
 
 from __future__ import annotations
@@ -38,13 +40,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="record (and save) this seed's run instead of the best one")
     parser.add_argument("--save-policy", default=None, metavar="FILE",
                         help="write the best (or --gif-run) run's network as a policy file")
+    parser.add_argument("--grid-size", type=positive_int, default=None, metavar="N",
+                        help="play on an N x N grid instead of the trained one (the network "
+                             "must see observations of the trained shape: an egocentric "
+                             "view with a view radius)")
+    parser.add_argument("--max-cycles", type=positive_int, default=None,
+                        help="the step limit of the played fire (default: the trained one's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def main(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     try:
-        runs = TrainedRuns(args.run_dir)
+        changes = {k: v for k, v in (("grid_size", args.grid_size),
+                                     ("max_cycles", args.max_cycles)) if v is not None}
+        runs = TrainedRuns(args.run_dir, changes)
     except RunError as e:
         print(f"ffire evaluate: error: {e}", file=sys.stderr)
         return 2
@@ -73,12 +83,15 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(dict(run_dir=str(args.run_dir), algo=cfg["algo"],
                               action_mask=runs.learner.action_mask, episodes=args.episodes,
                               seed=args.seed, runs=[json_safe(x) for x in per_run],
-                              over_runs=json_safe(over), gif=gif_info, config=runs.fire.to_dict())))
+                              over_runs=json_safe(over), gif=gif_info, config=runs.fire.to_dict(),
+                              trained_config=runs.trained_fire.to_dict())))
         return 0
     masked = ", action-masked" if runs.learner.action_mask else ""
     demos = DemoSource.from_dict(cfg.get('demos')).episodes
+    trained_on = ("" if runs.fire == runs.trained_fire else
+                  f", trained on {runs.trained_fire.grid_size}x{runs.trained_fire.grid_size}")
     print(f"greedy policies of {args.run_dir} ({cfg['algo']}{masked}, {demos} "
-          f"demos, {cfg['episodes']} training episodes per run)")
+          f"demos, {cfg['episodes']} training episodes per run{trained_on})")
     for x in per_run:
         text = format_summary(x, runs.fire, what="greedy policy").splitlines()
         print(f"seed {x['seed']}: {text[0]}")

@@ -3,6 +3,9 @@
 Each run's network (one per seed) plays episodes greedily (no exploration) through
 :func:`baselines.agents.rollout.run_episodes`, with the statistics of ``ffire
 baseline`` per run; over runs, :func:`baselines.experiments.statistics.seed_stats`.
+The fire they play may differ from the one they trained on (``fire_changes``, e.g.
+another grid size) as long as the observations keep their shape: an egocentric view
+cropped by ``view_radius`` does, the global view of another N does not.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import build_net
 from baselines.runs.checkpoint import load_checkpoint
 from baselines.runs.policy_file import TrainedPolicy
-from baselines.runs.folder import CHECKPOINT, read_run_config, worker_dir, worker_seeds
+from baselines.runs.folder import (CHECKPOINT, RunError, read_run_config, worker_dir,
+                                   worker_seeds)
 from ffire_marl.config import FireConfig
 from ffire_marl.core import FireCore
 from ffire_marl.render import rgb_array, save_gif
@@ -28,12 +32,14 @@ from ffire_marl.render import rgb_array, save_gif
 
 class TrainedRuns:
     """The networks of a run folder's latest checkpoints: ``policy(r)`` is run r's
-    greedy policy; ``seeds[r]`` its seed."""
+    greedy policy; ``seeds[r]`` its seed; ``fire`` the rules they play (``trained_fire``
+    with ``fire_changes``)."""
 
-    def __init__(self, run_dir):
+    def __init__(self, run_dir, fire_changes: dict | None = None):
         run_dir = Path(run_dir)
         self.config = read_run_config(run_dir)
-        self.fire = FireConfig.from_dict(self.config["fire_config"])
+        self.trained_fire = FireConfig.from_dict(self.config["fire_config"])
+        self.fire = played_fire(self.trained_fire, fire_changes or {})
         self.learner = lcfg = LearnerConfig.from_dict(self.config["learner"])
         self.seeds, rows = [], []
         for w, _ in enumerate(worker_seeds(self.config)):
@@ -50,8 +56,24 @@ class TrainedRuns:
 
     def trained_policy(self, r: int, provenance: dict) -> TrainedPolicy:
         """Run r's network alone, for a policy file."""
-        return TrainedPolicy(self.fire, self.learner, self.seeds[r], self.params[r:r + 1].clone(),
-                             provenance)
+        return TrainedPolicy(self.trained_fire, self.learner, self.seeds[r],
+                             self.params[r:r + 1].clone(), provenance)
+
+
+def played_fire(trained: FireConfig, changes: dict) -> FireConfig:
+    """``trained`` with ``changes``; ``RunError`` when its observations would not fit the
+    trained network (another shape) or a field is bad."""
+    try:
+        fire = FireConfig.from_dict({**trained.to_dict(), **changes})
+    except (TypeError, ValueError) as e:
+        raise RunError(f"the fire to play: {e}") from None
+    if fire.observation_shape != trained.observation_shape:
+        raise RunError(
+            f"the network was trained on observations of shape {trained.observation_shape}; "
+            f"{', '.join(f'{k}={v}' for k, v in changes.items())} gives "
+            f"{fire.observation_shape}: only an egocentric view cropped by view_radius keeps "
+            f"the shape on another grid size")
+    return fire
 
 
 def evaluate_runs(runs: TrainedRuns, episodes: int, *, seed: int = 0, num_envs: int = 256,
