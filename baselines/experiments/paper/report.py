@@ -378,11 +378,11 @@ def _against_authors(results: dict, authors: dict) -> list[str]:
     compared, differ = against_authors_counts(results, authors)
     runs = sorted({r["runs"] for r in authors.values()})
     missing = authors_runs.missing_settings(authors)
-    printed = [authors_runs.setting_name(n, d, a) for (n, d, a) in published.settings()
-               if authors_runs.setting_name(n, d, a) in authors
+    named = [(authors_runs.setting_name(n, d, a), published.MEANS[(n, d)][a])
+             for (n, d, a) in published.settings()]
+    printed = [name for name, mean in named if name in authors
                and not authors_runs.printed_vs_logged(
-                   published.MEANS[(n, d)][a],
-                   float(np.mean(authors[authors_runs.setting_name(n, d, a)]["final_mean"])))]
+                   mean, float(np.mean(authors[name]["final_mean"])))]
     lines = ["## Against the authors' logged runs", "",
              f"Their logs hold {len(authors)} of the {len(published.settings())} settings, "
              f"with {' or '.join(map(str, runs))} runs each"
