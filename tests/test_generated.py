@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from baselines.experiments import generated
@@ -44,3 +46,17 @@ def test_another_blocks_name_is_not_this_block(tmp_path):
     page.write_text(PAGE)
     with pytest.raises(ValueError, match="found 0 and 0"):
         generated.read_block(page, "speed")
+
+
+def test_a_missing_page_is_named_not_created(tmp_path, capsys):
+    from baselines import cli
+
+    page = tmp_path / "nowhere.md"
+    with pytest.raises(ValueError, match="no such page"):
+        generated.write_block(page, "summary", ["x"])
+    with pytest.raises(ValueError, match="no such page"):
+        generated.read_block(page, "summary")
+    assert not page.exists()
+    ablations = Path(__file__).resolve().parents[1] / "docs/results/ablations/wind_k1_ds"
+    assert cli.main(["report", str(ablations), "--suite", "ablations", "--page", str(page)]) == 2
+    assert "nowhere.md: no such page" in capsys.readouterr().err

@@ -29,9 +29,16 @@ def _span(text: str, name: str, where: str) -> tuple[int, int]:
     return lo, hi
 
 
+def _page_text(path: Path, name: str) -> str:
+    if not path.is_file():
+        raise ValueError(f"{path}: no such page (block '{name}' is written into a page that "
+                         f"holds its two markers)")
+    return path.read_text()
+
+
 def read_block(path, name: str) -> str:
     """The body of block ``name`` of the page at ``path``."""
-    text = Path(path).read_text()
+    text = _page_text(Path(path), name)
     lo, hi = _span(text, name, str(path))
     return text[lo:hi]
 
@@ -44,6 +51,6 @@ def block_body(lines: list[str]) -> str:
 def write_block(path, name: str, lines: list[str]) -> None:
     """Replace the body of block ``name`` of the page at ``path`` by ``lines``."""
     path = Path(path)
-    text = path.read_text()
+    text = _page_text(path, name)
     lo, hi = _span(text, name, str(path))
     path.write_text(text[:lo] + block_body(lines) + text[hi:])
