@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from baselines.learning.networks import StackedMLP
-from baselines.learning.replay import StackedReplay
+from baselines.learning.replay import Batch, StackedReplay
 
 
 def replay_contents(replay: StackedReplay, run: int) -> dict[str, np.ndarray]:
@@ -90,3 +90,16 @@ def reference_module(net: StackedMLP, params_row: torch.Tensor) -> torch.nn.Modu
             return out[0]
 
     return _Ref()
+
+
+def random_batch(R: int, m: int, D: int, seed: int) -> Batch:
+    """A minibatch of m transitions per run for R runs: sparse binary inputs (a fifth on),
+    the env's rewards, a fifth terminal, random actions."""
+    rng = np.random.default_rng(seed)
+    b = Batch(R, m, D)
+    b.x_np[:] = rng.random(b.x_np.shape) < 0.2
+    b.r_np[:] = rng.choice([-1.0, 1000.0, -1000.0], size=(R, m))
+    b.nd_np[:] = rng.random((R, m)) >= 0.2
+    b.a_np[:] = rng.integers(0, 4, (R, m))
+    b.a2_np[:] = rng.integers(0, 4, (R, m))
+    return b

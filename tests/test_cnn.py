@@ -16,6 +16,8 @@ from baselines.learning.trainer import Trainer, TrainerError
 from baselines.runs.folder import CHECKPOINT, worker_dir
 from ffire_marl.config import FireConfig
 
+from reference import random_batch
+
 
 class ReferenceCNN(torch.nn.Module):
     """The architecture of :class:`StackedCNN` for one run, as plain torch modules."""
@@ -176,17 +178,6 @@ def test_glorot_init_per_layer_and_per_run():
 # --------------------------------------------------------------------------------------
 # in the learner
 # --------------------------------------------------------------------------------------
-def _random_batch(R, m, D, seed):
-    rng = np.random.default_rng(seed)
-    b = Batch(R, m, D)
-    b.x_np[:] = rng.random(b.x_np.shape) < 0.2
-    b.r_np[:] = rng.choice([-1.0, 1000.0, -1000.0], size=(R, m))
-    b.nd_np[:] = rng.random((R, m)) >= 0.2
-    b.a_np[:] = rng.integers(0, 4, (R, m))
-    b.a2_np[:] = rng.integers(0, 4, (R, m))
-    return b
-
-
 def _rows(b: Batch, lo: int, hi: int) -> Batch:
     out = Batch(hi - lo, b.size, b.x_np.shape[2])
     for k in ("x_np", "a_np", "r_np", "a2_np", "nd_np"):
@@ -207,7 +198,7 @@ def test_a_runs_update_does_not_depend_on_the_other_runs(algo):
     for r in range(R):
         assert torch.equal(singles[r].online[0], stacked.online[r])
     for step in range(3):
-        b = _random_batch(R, m, 3 * N * N, step)
+        b = random_batch(R, m, 3 * N * N, step)
         stacked.update(b, np.ones(R, bool))
         for r in range(R):
             singles[r].update(_rows(b, r, r + 1), np.ones(1, bool))
@@ -240,7 +231,7 @@ def test_updating_segments_rounds_exactly_as_the_whole_stack(grid, monkeypatch):
         lr = _cnn_learner("dueling-q", R, N, list(range(R)))
         lr.target.add_(0.05)
         for step, mask in enumerate(masks):
-            lr.update(_random_batch(R, m, 3 * N * N, step), mask)
+            lr.update(random_batch(R, m, 3 * N * N, step), mask)
         out.append((lr.online.clone(), lr.adam.m.clone()))
         monkeypatch.undo()
     for a, b in zip(*out):
@@ -254,7 +245,7 @@ def test_the_learner_update_matches_a_module_with_torch_adam():
     ref, tgt = reference_cnn(lr.net, lr.online[0]), reference_cnn(lr.net, lr.target[0])
     opt = torch.optim.Adam(ref.parameters(), lr=lr.config.lr, eps=lr.config.adam_eps)
     for step in range(3):
-        b = _random_batch(1, m, 3 * N * N, 100 + step)
+        b = random_batch(1, m, 3 * N * N, 100 + step)
         lr.update(b, np.ones(1, bool))
         s, s2 = b.x[0, :m], b.x[0, m:]
         with torch.no_grad():

@@ -16,7 +16,8 @@ from baselines.learning.cnn_flat import StackedCNNFlat
 from baselines.learning.config import LearnerConfig
 from baselines.learning.learner import LearnerStateError, StackedLearner, build_net
 from baselines.learning.networks import StackedMLP
-from baselines.learning.replay import Batch
+
+from reference import random_batch
 
 
 def _activation(name: str) -> torch.nn.Module:
@@ -378,17 +379,6 @@ def test_a_checkpoint_of_one_net_loaded_into_another_is_refused():
 # --------------------------------------------------------------------------------------
 # in the learner
 # --------------------------------------------------------------------------------------
-def _random_batch(R, m, D, seed):
-    rng = np.random.default_rng(seed)
-    b = Batch(R, m, D)
-    b.x_np[:] = rng.random(b.x_np.shape) < 0.2
-    b.r_np[:] = rng.choice([-1.0, 1000.0, -1000.0], size=(R, m))
-    b.nd_np[:] = rng.random((R, m)) >= 0.2
-    b.a_np[:] = rng.integers(0, 4, (R, m))
-    b.a2_np[:] = rng.integers(0, 4, (R, m))
-    return b
-
-
 @pytest.mark.parametrize("net,changes", [
     ("mlp", dict(activation="relu", hidden_layers=2)),
     ("mlp", dict(activation="sigmoid", hidden_layers=3)),
@@ -405,12 +395,12 @@ def test_one_learner_update_with_each_new_net(net, changes, algo):
         assert (lr.net.activation, lr.net.hidden_layers) == (cfg.activation, cfg.hidden_layers)
     before = lr.online.clone()
     mask = np.array([True, False, True])
-    lr.update(_random_batch(R, 8, C * S * S, seed=1), mask)
+    lr.update(random_batch(R, 8, C * S * S, seed=1), mask)
     assert torch.isfinite(lr.online).all()
     assert not torch.equal(lr.online[0], before[0]) and not torch.equal(lr.online[2], before[2])
     assert torch.equal(lr.online[1], before[1]) and torch.equal(lr.target, before)
     # the policy file's and evaluate's Q-function: run r alone, as in the stack
-    x = _random_batch(R, 5, C * S * S, seed=2).x
+    x = random_batch(R, 5, C * S * S, seed=2).x
     q = lr.net.run_q_function(lr.online, 2)(x[2].numpy())
     torch.testing.assert_close(torch.from_numpy(q), lr.net.q_values(lr.online, x)[2],
                                atol=0, rtol=0)
