@@ -19,7 +19,7 @@ from baselines.experiments.multi.ablations import table as ablation_table
 from baselines.experiments.multi.ablations import variants as ablation_variants
 from baselines.experiments.multi.benchmark import benchmark, eval_seed
 from baselines.experiments.multi.cells import LEARNERS, Cell, Protocol, cell_fire_config, cells
-from baselines.experiments.multi.report import REPORT, cost, write_multi_report
+from baselines.experiments.multi.report import REPORT, beats_team, cost, write_multi_report
 from baselines.experiments.multi.results import greedy_summary, training_summary
 from baselines.experiments.plotting import pyplot
 from baselines.experiments.suite import RESULTS, WORK_DIR
@@ -238,6 +238,23 @@ def test_the_cost_line_by_hand():
     assert cost(results, spec, 2)[0].startswith("All 2 cells of the benchmark have run, at 2.00")
     assert cost(results, spec, 2)[1] == ("Wall time of the `ffire benchmark` invocations: "
                                          "1.50 h over 2 invocation(s).")
+
+
+def test_the_verdict_against_the_team_heuristic_by_hand():
+    def cell(learner, kind, returns):
+        return dict(scenario="paper", grid_size=14, n_bulldozers=2, learner=learner,
+                    learner_kind=kind, final_mean=returns)
+    team = cell("team", "heuristic", [10.0, 11.0, 12.0])
+    # mdq (mean 20) beats ds (mean 5); 20 - 11 = 9 with a Welch interval above zero
+    out = beats_team([team, cell("mdq", "value", [19.0, 20.0, 21.0]),
+                      cell("ds", "value", [4.0, 5.0, 6.0])])
+    assert out[-1].startswith(f"| paper, 14×14, k = 2 | {LEARNERS['mdq'].label} | 20 [18, 22] "
+                              "| 11 [9, 13] | 9 [")
+    assert out[-1].endswith("| beats |") and not out[0].startswith("**No learner")
+    assert beats_team([team, cell("ds", "value", [1.0, 11.0, 22.0])])[-1].endswith("| ties |")
+    lost = beats_team([team, cell("ds", "value", [4.0, 5.0, 6.0])])
+    assert lost[-1].endswith("| loses |") and lost[0].startswith("**No learner beats")
+    assert beats_team([team]) == ["No cell with a learner has run yet."]
 
 
 def test_cli_benchmark_names_bad_input(tmp_path, capsys):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from baselines import cli
 from baselines.experiments.generated import read_block
@@ -19,7 +20,7 @@ from baselines.experiments.paper.grid import reproduce
 from baselines.experiments.paper.protocol import Setting, grid, grid_options, setting_config
 from baselines.experiments.paper.published import MEANS as PAPER_MEANS
 from baselines.experiments.paper.report import NOTES, load_results, write_report
-from baselines.experiments.statistics import seed_stats
+from baselines.experiments.statistics import seed_stats, welch_difference
 from baselines.experiments.suite import RESULTS
 from baselines.experiments.summaries import summarize_episodes
 from baselines.runs.jobs import LocalBackend
@@ -55,6 +56,18 @@ def test_seed_stats_confidence_interval():
     assert s["mean"] == 2.0 and s["sd"] == 1.0 and s["best"] == 3.0
     # t(0.975, 2) = 4.302653; half width = 4.302653 / sqrt(3)
     assert s["ci_high"] - 2.0 == pytest.approx(4.302653 / np.sqrt(3), rel=1e-5)
+
+
+def test_welch_difference_by_hand():
+    # a: mean 2, var 1, n 3; b: mean 5, var 20/3, n 4. se^2 = 1/3 + 5/3 = 2, Welch df
+    # = 2^2 / ((1/3)^2 / 2 + (5/3)^2 / 3) = 4.0755, t(0.975, 4.0755) = 2.7563
+    d = welch_difference([1.0, 2.0, 3.0], [2.0, 4.0, 6.0, 8.0])
+    assert d["diff"] == -3.0
+    assert d["ci_high"] - d["diff"] == pytest.approx(2.7563 * np.sqrt(2), rel=1e-4)
+    assert (d["ci_low"], d["ci_high"]) == pytest.approx(stats.ttest_ind(
+        [1.0, 2.0, 3.0], [2.0, 4.0, 6.0, 8.0], equal_var=False).confidence_interval(0.95))
+    assert welch_difference([3.0, 3.0], [1.0, 1.0]) == dict(diff=2.0, ci_low=2.0, ci_high=2.0)
+    assert np.isnan(welch_difference([3.0], [1.0, 2.0])["ci_low"])
 
 
 def test_grid_writes_one_result_per_setting_and_a_baseline(tiny_grid):

@@ -5,9 +5,9 @@ compact results (``DIR/results/*.json``, or a folder of them such as
 Per scenario and grid size, a table of learners x k: the return (each seed's mean over
 the last 20 % of its training episodes; a heuristic's over its episodes) with its 95 %
 Student-t interval over seeds (:func:`baselines.experiments.statistics.seed_stats`), then
-the outcomes of the final policies' greedy episodes. Then where no learner beats the team
-heuristic, the figures, the GIF of the best learned team beside the team heuristic's on
-the same fire, and the cost.
+the outcomes of the final policies' greedy episodes. Then per cell the best learner's
+margin over the team heuristic with its verdict (:func:`verdict`), the figures, the GIF
+of the best learned team beside the team heuristic's on the same fire, and the cost.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from baselines.experiments.multi.benchmark import BENCHMARK_FILE, GIF, RESULT_KI
 from baselines.experiments.multi.cells import BENCHMARK_SCENARIOS, LEARNERS, Protocol, cells
 from baselines.experiments.multi.figures import learning_curves, return_vs_k
 from baselines.experiments.multi.results import read_cell_result
-from baselines.experiments.statistics import seed_stats
+from baselines.experiments.statistics import seed_stats, welch_difference
 from baselines.experiments.suite import WORK_DIR, copy_results, json_files, results_folder
 from baselines.runs.jobs import wall_times
 
@@ -104,9 +104,19 @@ def _headline_n(results: list[dict], scenario: str) -> int | None:
     return min(sizes) if sizes else None
 
 
+def verdict(diff: dict) -> str:
+    """A learner against the team heuristic from :func:`welch_difference`: it beats it
+    when the 95 % interval of the difference lies above zero, loses when below, ties
+    otherwise (docs/baselines.md, the benchmark's protocol)."""
+    if math.isnan(diff["ci_low"]):
+        return "–"
+    return "beats" if diff["ci_low"] > 0 else "loses" if diff["ci_high"] < 0 else "ties"
+
+
 def beats_team(results: list[dict]) -> list[str]:
-    """Per (scenario, N, k) with a learner: the best learner against the team heuristic."""
-    lines, any_beats = [], False
+    """Per (scenario, N, k) with a learner: the best learner (highest mean return), its
+    margin over the team heuristic with the 95 % Welch interval, and the verdict."""
+    rows, any_beats = [], False
     by = {(r["scenario"], r["grid_size"], r["n_bulldozers"], r["learner"]): r for r in results}
     for (s, n, k, name), team in sorted(by.items()):
         if name != "team":
@@ -116,17 +126,19 @@ def beats_team(results: list[dict]) -> list[str]:
         if not learned:
             continue
         best = max(learned, key=lambda r: np.mean(r["final_mean"]))
-        st, tm = seed_stats(best["final_mean"]), np.mean(team["final_mean"])
-        beats = bool(st["ci_low"] > tm)
-        any_beats |= beats
-        verdict = ("**beats it**" if beats else
-                   "does not beat it" if st["ci_high"] < tm else "cannot be told apart from it")
-        lines.append(f"- {s}, {n}×{n}, k = {k}: the best learner, {LEARNERS[best['learner']].label} "
-                     f"({format_ci(best['final_mean'])}), {verdict} (team heuristic {tm:.0f}).")
-    if not lines:
+        d = welch_difference(best["final_mean"], team["final_mean"])
+        any_beats |= verdict(d) == "beats"
+        margin = f"{d['diff']:.0f}" + ("" if math.isnan(d["ci_low"])
+                                       else f" [{d['ci_low']:.0f}, {d['ci_high']:.0f}]")
+        rows.append(f"| {s}, {n}×{n}, k = {k} | {LEARNERS[best['learner']].label} "
+                    f"| {format_ci(best['final_mean'])} | {format_ci(team['final_mean'])} "
+                    f"| {margin} | {verdict(d)} |")
+    if not rows:
         return ["No cell with a learner has run yet."]
+    lines = ["| cell | best learner | its return [95 % CI] | team heuristic | margin [95 % CI] "
+             "| verdict |", "|---|---|---|---|---|---|", *rows]
     if not any_beats:
-        lines.insert(0, "**No learner beats the team heuristic in any cell that has run.**\n")
+        lines = ["**No learner beats the team heuristic in any cell that has run.**", "", *lines]
     return lines
 
 
