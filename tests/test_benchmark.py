@@ -19,7 +19,8 @@ from baselines.experiments.multi.ablations import table as ablation_table
 from baselines.experiments.multi.ablations import variants as ablation_variants
 from baselines.experiments.multi.benchmark import benchmark, eval_seed
 from baselines.experiments.multi.cells import LEARNERS, Cell, Protocol, cell_fire_config, cells
-from baselines.experiments.multi.report import REPORT, beats_team, cost, write_multi_report
+from baselines.experiments.multi.report import (REPORT, beats_team, cost, cost_by_learner,
+                                               write_multi_report)
 from baselines.experiments.multi.results import greedy_summary, training_summary
 from baselines.experiments.plotting import pyplot
 from baselines.experiments.suite import RESULTS, WORK_DIR
@@ -255,6 +256,16 @@ def test_the_verdict_against_the_team_heuristic_by_hand():
     lost = beats_team([team, cell("ds", "value", [4.0, 5.0, 6.0])])
     assert lost[-1].endswith("| loses |") and lost[0].startswith("**No learner beats")
     assert beats_team([team]) == ["No cell with a learner has run yet."]
+
+
+def test_the_cost_per_learner_by_hand():
+    results = [dict(learner="mdq", learner_kind="value", wall_s=100.0, env_steps=[1000, 3000]),
+               dict(learner="mdq", learner_kind="value", wall_s=300.0, env_steps=[2000, 2000]),
+               dict(learner="team", learner_kind="heuristic", wall_s=36.0, env_steps=[50, 50])]
+    lines = cost_by_learner(results)
+    # mdq: 2 cells, 400 s; 2000 steps per seed in each cell; 8000 steps / 400 s = 20/s
+    assert lines[2:4] == ["| team heuristic | 1 | 0.01 | – | – |",
+                          f"| {LEARNERS['mdq'].label} | 2 | 0.11 | 2,000 | 20 |"]
 
 
 def test_cli_benchmark_names_bad_input(tmp_path, capsys):

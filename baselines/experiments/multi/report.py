@@ -202,6 +202,26 @@ def cost(results: list[dict], spec: dict | None, expected: int) -> list[str]:
     return lines
 
 
+def cost_by_learner(results: list[dict]) -> list[str]:
+    """Per learner: its cells, their process-hours, the env steps a seed trained on (mean
+    over its cells) and the rate of its cells (training env steps over the cells' wall
+    time, greedy play and GIF included). Heuristics do not train: no rate."""
+    lines = ["| learner | cells | process-hours | env steps per seed | env steps/s |",
+             "|---|---|---|---|---|"]
+    for name, learner in LEARNERS.items():
+        mine = [r for r in results if r["learner"] == name]
+        if not mine:
+            continue
+        wall = sum(r["wall_s"] for r in mine)
+        trained = learner.kind != "heuristic"
+        per_seed = (f"{np.mean([np.mean(r['env_steps']) for r in mine]):,.0f}" if trained else "–")
+        rate = sum(sum(r["env_steps"]) for r in mine) / wall if trained and wall > 0 else math.nan
+        lines.append(f"| {learner.label} | {len(mine)} | {wall / 3600:.2f} | {per_seed} "
+                     f"| {format_number(rate, '{:,.0f}')} |")
+    return lines + ["", "Env steps count the training episodes' steps; the team demonstrations "
+                        "a value learner starts from are not counted."]
+
+
 def write_multi_report(root: Path, docs: Path) -> Path:
     """Write ``docs/multi_bulldozer.md`` and its figures from the results in ``root``; the
     compact results (and the GIFs shown) are copied to ``docs/results/multi``."""
@@ -228,7 +248,8 @@ def write_multi_report(root: Path, docs: Path) -> Path:
             lines += [f"![learning curves, {scenario}](figures/multi/curves_{scenario}.png)", ""]
     lines += ["## The best learned team beside the team heuristic", "",
               *gifs(results, root, folder, copy_to, figures),
-              "## Cost", "", *cost(results, spec, len(spec["cells"]) if spec else len(cells()))]
+              "## Cost", "", *cost(results, spec, len(spec["cells"]) if spec else len(cells())),
+              "", *cost_by_learner(results)]
     out = docs / REPORT
     out.write_text("\n".join(lines) + "\n")
     return out
