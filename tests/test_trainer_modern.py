@@ -305,6 +305,55 @@ def test_nstep_runs_store_their_boot_steps():
 
 
 # --------------------------------------------------------------------------------------
+# an env-step limit beside the episode budget
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("E", [1, 3])
+def test_a_run_stops_on_the_step_that_reaches_its_env_step_limit(E):
+    lcfg = LearnerConfig.for_algo("q", **SMALL, envs_per_run=E)
+    limited = Trainer(FIRE, lcfg, [3], episodes=1000, demos=1, max_env_steps=50)
+    rows = play(limited)
+    steps = -(-50 // E) * E  # the first multiple of E at or past the limit
+    assert limited.env_steps[0] == steps and limited.iteration == steps // E
+    # until then it plays as the run without the limit does
+    free = Trainer(FIRE, lcfg, [3], episodes=1000, demos=1)
+    assert rows == play(free, steps // E) and len(rows) >= 1
+    assert torch.equal(limited.learner.online, free.learner.online)
+    assert limited.episode.length.sum() == 0  # the episodes still playing were dropped
+
+
+def test_with_both_budgets_each_run_stops_at_the_first_it_reaches_alone_as_in_a_stack():
+    algo, _, changes = MODERNISH[0]
+    lcfg = LearnerConfig.for_algo(algo, **SMALL, **changes)
+    stack = Trainer(FIRE, lcfg, [4, 9, 11], episodes=3, demos=1, max_env_steps=40)
+    both = play(stack)
+    assert np.all((stack.episodes_done == 3) | (stack.env_steps >= 40))
+    for r, seed in enumerate([4, 9, 11]):
+        alone = Trainer(FIRE, lcfg, [seed], episodes=3, demos=1, max_env_steps=40)
+        assert of_run(both, r) == of_run(play(alone), 0)
+        assert alone.env_steps[0] == stack.env_steps[r]
+
+
+def test_a_run_with_an_env_step_limit_resumes_to_the_same_episodes_and_refuses_another():
+    lcfg = LearnerConfig.for_algo("q", **SMALL, envs_per_run=2)
+
+    def make(limit=60):
+        return Trainer(FIRE, lcfg, [0, 1], episodes=100, demos=1, max_env_steps=limit)
+
+    full, first = make(), make()
+    want, got = play(full), play(first, 11)
+    state = first.state_dict()
+    second = make()
+    second.load_state_dict(state)
+    assert got + play(second) == want
+    with pytest.raises(TrainerError, match="max_env_steps=60, this trainer has 80"):
+        make(80).load_state_dict(state)
+    with pytest.raises(TrainerError, match="max_env_steps=60, this trainer has None"):
+        Trainer(FIRE, lcfg, [0, 1], episodes=100).load_state_dict(state)
+    with pytest.raises(TrainerError, match="positive integer"):
+        make(0)
+
+
+# --------------------------------------------------------------------------------------
 # checkpoints
 # --------------------------------------------------------------------------------------
 def test_a_run_of_E_envs_with_nstep_resumes_to_the_same_episodes(tmp_path):
@@ -383,6 +432,30 @@ def test_flags_go_on_top_of_the_preset_and_the_algorithm():
         hidden_layers=2, loss="huber", double_q=True, epsilon_schedule="linear-steps",
         epsilon_decay_steps=10, demo_margin_weight=1.0, demo_margin=0.5,
         replay_mode="demos-kept", action_mask=True)
+
+
+def test_ffire_train_max_env_steps_is_recorded_resumed_and_held(tmp_path, capsys):
+    from baselines import cli
+
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "q", "--grid-size", "8", "--max-cycles", "30", "--episodes",
+            "1000", "--max-env-steps", "45", "--seeds", "2", "--workers", "1", "--no-progress"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["max_env_steps"] == 45 and RunConfig.from_dict(cfg).max_env_steps == 45
+    rows = [line.split(",") for line in (out / "episodes.csv").read_text().splitlines()[1:]]
+    for seed in ("0", "1"):  # each seed's logged episodes fit in its 45 steps
+        assert 1 <= sum(int(r[3]) for r in rows if r[0] == seed) <= 45
+    capsys.readouterr()
+    assert cli.main(["train", "--resume", str(out), "--no-progress"]) == 0
+    assert "complete" in capsys.readouterr().out
+    assert cli.main(["train", "--resume", str(out), "--max-env-steps", "90",
+                     "--no-progress"]) == 2
+    assert "max_env_steps" in capsys.readouterr().err
+    without = dict(cfg)
+    del without["max_env_steps"]
+    assert RunConfig.from_dict(without).max_env_steps is None
+    assert "max_env_steps" not in RunConfig.from_dict(without).to_dict()
 
 
 def test_a_combination_that_cannot_work_is_a_clear_error(capsys):

@@ -61,6 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="prefill every run with this `ffire demos` file instead")
     parser.add_argument("--episodes", type=positive_int, default=None,
                         help="episodes per run (default 10000)")
+    parser.add_argument("--max-env-steps", type=positive_int, default=None, metavar="N",
+                        help="also stop each run once it has taken N env steps (all its envs "
+                             "together); the episodes still playing then are dropped "
+                             "(default: no limit)")
     parser.add_argument("--seeds", type=positive_int, default=None,
                         help="number of runs (seeds), trained together (default 10)")
     parser.add_argument("--seed0", type=int, default=None,
@@ -209,18 +213,20 @@ def requested_config(args, base: dict | None) -> dict:
         raise RunError(problem)
     if base is None:
         seeds_n, seed0, episodes, workers = 10, 0, 10000, min(os.cpu_count() or 1, 2)
+        max_env_steps = None
     else:
         seeds_n, seed0, episodes = len(base["seeds"]), base["seeds"][0], base["episodes"]
-        workers = base.get("workers", 1)
+        workers, max_env_steps = base.get("workers", 1), base.get("max_env_steps")
     seeds_n = args.seeds if args.seeds is not None else seeds_n
     seed0 = args.seed0 if args.seed0 is not None else seed0
     episodes = args.episodes if args.episodes is not None else episodes
+    max_env_steps = args.max_env_steps if args.max_env_steps is not None else max_env_steps
     workers = min(args.workers if args.workers is not None else workers, seeds_n)
     command = ["ffire", "train"] + sys.argv[2:] if sys.argv[1:2] == ["train"] else None
     return run_config(fire, lcfg, list(range(seed0, seed0 + seeds_n)), episodes,
                       _demos(args, fire, base), checkpoint_every=args.checkpoint_every,
                       threads=args.threads, workers=workers, command=command,
-                      learner_preset=preset)
+                      learner_preset=preset, max_env_steps=max_env_steps)
 
 
 def prepare_run(args) -> tuple[Path, dict, bool]:

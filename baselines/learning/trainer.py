@@ -59,6 +59,11 @@ default, so the defaults are the loop above, bit for bit):
   its other envs are still playing are dropped, not logged (their steps so far are in
   its replay and its ``env_steps``, which counts the run's env steps over all its
   envs). Env e of run r is seeded from its own stream (e = 0: the run's one of old).
+* ``max_env_steps`` (optional): a second budget, in env steps, as other libraries count
+  training (``total_timesteps``, ``max_n_frames``). A run plays while it has logged fewer
+  than ``episodes`` episodes and taken fewer than ``max_env_steps`` env steps; on the step
+  that reaches the limit the episodes that end are logged and those still playing are
+  dropped, as above (so a run takes ⌈max_env_steps / E⌉·E steps at most).
 * ``replay_ratio`` ρ and ``learning_starts`` L: a run due ⌊t·ρ⌋ minibatch updates by
   its env step t gets ⌊t'·ρ⌋ − ⌊t·ρ⌋ of them on an iteration that takes it from t to
   t' = t + E (the fraction carried over), each on its own minibatch; it updates only
@@ -135,13 +140,15 @@ class Trainer:
     """R stacked runs of one learner configuration; see the module docstring."""
 
     def __init__(self, fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
-                 demos=None, env=None, demo_policy: str | None = None):
+                 demos=None, env=None, demo_policy: str | None = None,
+                 max_env_steps: int | None = None):
         """``demos``: None, an int (episodes generated per run, by ``demo_policy``:
         ``"clockwise"`` or ``"team"``, None for the default of
         :func:`~baselines.agents.demos.default_policy`), or a Transitions object
         (the same transitions prefilled into every run). ``env``: the vector env to train
         on (default: a :class:`ForestFireVectorEnv` of ``fire`` with ``envs_per_run``
-        fires per run); see :func:`check_env` for what another env must offer."""
+        fires per run); see :func:`check_env` for what another env must offer.
+        ``max_env_steps``: each run's limit in env steps (module docstring; None: none)."""
         self.fire, self.lcfg = fire, learner
         self.seeds = [int(s) for s in seeds]
         self.R = R = len(self.seeds)
@@ -149,6 +156,9 @@ class Trainer:
             raise TrainerError("at least one seed is needed")
         self.E = E = learner.envs_per_run
         self.episodes = int(episodes)
+        if max_env_steps is not None and (int(max_env_steps) != max_env_steps or max_env_steps < 1):
+            raise TrainerError(f"max_env_steps must be a positive integer, got {max_env_steps!r}")
+        self.max_env_steps = None if max_env_steps is None else int(max_env_steps)
         self.env = env if env is not None else ForestFireVectorEnv(
             R * E, config=fire, autoreset_mode="Disabled")
         self.k = k = check_env(self.env, R, E)
@@ -305,11 +315,11 @@ class Trainer:
 
     @property
     def active(self) -> np.ndarray:
-        return self.episodes_done < self.episodes
+        return playing(self.episodes_done, self.env_steps, self.episodes, self.max_env_steps)
 
     @property
     def finished(self) -> bool:
-        return bool(np.all(self.episodes_done >= self.episodes))
+        return not self.active.any()
 
     def step(self) -> list[tuple[int, int, float, int, bool, bool]]:
         """One environment step of every playing run (E env steps each); returns the
@@ -456,7 +466,7 @@ class Trainer:
                     self.episodes_done[r] += 1
                 self.episode.clear(f)
         finished = active & ~self.active
-        if self.E > 1 and finished.any():  # their other envs' episodes are dropped
+        if finished.any():  # the episodes still playing are dropped
             self.episode.clear(np.repeat(finished, self.E))
         if ended and cfg.target_update_unit == "episodes":
             tu = cfg.target_update
@@ -475,6 +485,8 @@ class Trainer:
             extra["envs_per_run"] = self.E
         if self.nstep is not None:
             extra["nstep"] = self.nstep.state_dict()
+        if self.max_env_steps is not None:
+            extra["max_env_steps"] = self.max_env_steps
         return dict(
             **extra,
             seeds=list(self.seeds), episodes=self.episodes, iteration=self.iteration,
@@ -492,6 +504,9 @@ class Trainer:
     def load_state_dict(self, d: dict) -> None:
         if list(d["seeds"]) != self.seeds or int(d["episodes"]) != self.episodes:
             raise TrainerError("the state was saved for other seeds or episode count")
+        if d.get("max_env_steps") != self.max_env_steps:
+            raise TrainerError(f"the state was saved with max_env_steps={d.get('max_env_steps')}, "
+                               f"this trainer has {self.max_env_steps}")
         if int(d.get("envs_per_run", 1)) != self.E:
             raise TrainerError(f"the state was saved with {int(d.get('envs_per_run', 1))} "
                                f"env(s) per run, this trainer plays {self.E}")
@@ -528,6 +543,14 @@ class Trainer:
             self.env.load_state_dict(d["env"] if "env" in d else {"core": d["core"]})
         except ValueError as e:
             raise TrainerError(str(e)) from None
+
+
+def playing(episodes_done, env_steps, episodes: int, max_env_steps: int | None) -> np.ndarray:
+    """Which runs still play: those below both budgets (module docstring)."""
+    out = np.asarray(episodes_done) < episodes
+    if max_env_steps is not None:
+        out &= np.asarray(env_steps) < max_env_steps
+    return out
 
 
 def env_seed(seed: int, env: int) -> int:

@@ -89,11 +89,17 @@ class RunConfig:
     """The ``LEARNER_PRESETS`` name the learner was built from (``ffire train
     --learner-preset``); written only when not ``paper``, so a paper run's file is as it
     always was and one without the key reads as ``paper``."""
+    max_env_steps: int | None = None
+    """Each run's limit in env steps beside ``episodes`` (``ffire train --max-env-steps``,
+    :mod:`baselines.learning.trainer`); written only when set."""
 
     def __post_init__(self):
         if self.learner_preset not in LEARNER_PRESETS:
             raise RunError(f"learner_preset: unknown preset {self.learner_preset!r}; choose "
                            f"from {tuple(LEARNER_PRESETS)}")
+        if self.max_env_steps is not None and (not isinstance(self.max_env_steps, int)
+                                               or self.max_env_steps < 1):
+            raise RunError(f"max_env_steps must be a positive integer, got {self.max_env_steps!r}")
 
     @property
     def algo(self) -> str:
@@ -101,8 +107,10 @@ class RunConfig:
 
     def to_dict(self) -> dict:
         """The ``config.json`` content (its keys in their order of old; ``learner_preset``
-        after ``learner``, when not ``paper``)."""
+        after ``learner``, when not ``paper``; ``max_env_steps`` after ``episodes``, when
+        set)."""
         preset = {} if self.learner_preset == "paper" else {"learner_preset": self.learner_preset}
+        limit = {} if self.max_env_steps is None else {"max_env_steps": int(self.max_env_steps)}
         return {
             "format": RUN_FORMAT,
             "version": self.version,
@@ -112,6 +120,7 @@ class RunConfig:
             **preset,
             "seeds": [int(s) for s in self.seeds],
             "episodes": int(self.episodes),
+            **limit,
             "demos": self.demos.to_dict(),
             "workers": int(self.workers),
             "checkpoint_every": int(self.checkpoint_every),
@@ -129,7 +138,8 @@ class RunConfig:
                        DemoSource.from_dict(d.get("demos")), int(d.get("workers", 1)),
                        int(d.get("checkpoint_every", 500)), int(d.get("threads", 1)),
                        tuple(d["command"]) if d.get("command") is not None else None,
-                       d.get("version"), d.get("learner_preset", "paper"))
+                       d.get("version"), d.get("learner_preset", "paper"),
+                       None if d.get("max_env_steps") is None else int(d["max_env_steps"]))
         except (KeyError, TypeError, ValueError) as e:
             raise RunError(f"a run config that cannot be read: {e!r}") from None
 
@@ -137,11 +147,11 @@ class RunConfig:
 def run_config(fire: FireConfig, learner: LearnerConfig, seeds: list[int], episodes: int,
                demos: DemoSource, checkpoint_every: int = 500, threads: int = 1,
                workers: int = 1, command: list[str] | None = None,
-               learner_preset: str = "paper") -> dict:
+               learner_preset: str = "paper", max_env_steps: int | None = None) -> dict:
     """The ``config.json`` content of a new training run (this version's)."""
     from ffire_marl import __version__
 
     return RunConfig(fire, learner, tuple(seeds), int(episodes), demos,
                      min(workers, len(seeds)), checkpoint_every, threads,
                      tuple(command) if command is not None else None, __version__,
-                     learner_preset).to_dict()
+                     learner_preset, max_env_steps).to_dict()

@@ -36,7 +36,7 @@ import torch
 from baselines.agents.demos import load_demos
 from baselines.learning.adam import flush_denormals
 from baselines.learning.config import LearnerConfig
-from baselines.learning.trainer import Trainer, TrainerError
+from baselines.learning.trainer import Trainer, TrainerError, playing
 from baselines.runs.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,
                                        load_checkpoint, save_checkpoint, write_json_atomic)
 from baselines.runs.config import RunConfig
@@ -133,7 +133,7 @@ def _worker_loop(wdir: Path, cfg: dict, w: int, seeds: list[int], resume: bool, 
     try:
         trainer = Trainer(fire, lcfg, seeds, run.episodes,
                           demos=None if state is not None else _load_demos(run),
-                          demo_policy=run.demos.policy)
+                          demo_policy=run.demos.policy, max_env_steps=run.max_env_steps)
         if state is not None:
             trainer.load_state_dict(state["trainer"])
     except TrainerError as e:
@@ -388,7 +388,8 @@ def _resume_parts(out: Path, cfg: dict, blocks: list[list[int]]) -> _Parts:
                 it, rest = line.split(",", 1)
                 parts.pending[w].append((int(it), rest))
         tr = st["trainer"]
-        done = bool(np.all(np.asarray(tr["episodes_done"]) >= run.episodes))
+        done = not playing(tr["episodes_done"], tr["env_steps"], run.episodes,
+                           run.max_env_steps).any()
         parts.finished[w] = done
         if done:
             parts.stats[w] = progress_stats(tr["episodes_done"], tr["env_steps"], tr["updates"],
