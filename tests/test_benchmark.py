@@ -17,7 +17,7 @@ from baselines.experiments.multi import figures as multi_figures
 from baselines.experiments.generated import block_body, read_block
 from baselines.experiments.multi.ablations import table as ablation_table
 from baselines.experiments.multi.ablations import variants as ablation_variants
-from baselines.experiments.multi.benchmark import benchmark, eval_seed
+from baselines.experiments.multi.benchmark import benchmark, eval_seed, run_cell
 from baselines.experiments.multi.cells import LEARNERS, Cell, Protocol, cell_fire_config, cells
 from baselines.experiments.multi.report import (REPORT, beats_team, cost, cost_by_learner,
                                                write_multi_report)
@@ -116,6 +116,19 @@ def test_rerun_skips_finished_cells_and_refuses_another_protocol(tiny_benchmark)
     assert again == results
     with pytest.raises(ValueError, match="protocol.episodes: 12 != 13"):
         benchmark(root, todo, Protocol(**{**TINY.to_dict(), "episodes": 13}), progress=False)
+
+
+def test_value_learners_on_the_frames_budget_train_that_many_env_steps(tmp_path):
+    protocol = Protocol(**{**TINY.to_dict(), "value_budget": "frames", "frames": 600})
+    assert "value_budget" not in TINY.to_dict()  # the first edition's identities hold
+    cell = Cell("paper", 14, 1, "ds")
+    r = run_cell(str(tmp_path), cell, protocol.to_dict(), {"fire": {}, "learner": {}})
+    assert r["identity"]["protocol"]["value_budget"] == "frames"
+    assert all(1 <= e < protocol.frames for e in r["env_steps"])  # the last episode dropped
+    run = json.loads((tmp_path / WORK_DIR / cell.name / "config.json").read_text())
+    assert run["max_env_steps"] == protocol.frames
+    with pytest.raises(ValueError, match="value_budget"):
+        Protocol(value_budget="steps")
 
 
 def test_a_result_of_other_rules_copied_in_is_refused(tiny_benchmark, tmp_path):

@@ -20,7 +20,7 @@ import numpy as np
 
 from baselines.cli.options import int_at_least, positive_int
 from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, BULLDOZERS, GRID_SIZES,
-                                               LEARNERS, Protocol, cells)
+                                               LEARNERS, VALUE_BUDGETS, Protocol, cells)
 from baselines.experiments.suite import RESULTS, suite_options
 
 DEFAULT = Protocol()
@@ -41,7 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demos", type=int_at_least(0), default=DEFAULT.demos,
                         help=f"value learners: team demonstration episodes per seed (default {DEFAULT.demos})")
     parser.add_argument("--frames", type=positive_int, default=DEFAULT.frames,
-                        help=f"BenchMARL learners: env steps per seed (default {DEFAULT.frames})")
+                        help=f"BenchMARL learners (value learners too with --value-budget "
+                             f"frames): env steps per seed (default {DEFAULT.frames})")
+    parser.add_argument("--value-budget", choices=VALUE_BUDGETS, default=DEFAULT.value_budget,
+                        help="value learners train --episodes episodes or --frames env steps "
+                             f"per seed (default {DEFAULT.value_budget})")
     parser.add_argument("--eval-episodes", type=positive_int, default=DEFAULT.eval_episodes,
                         help=f"greedy episodes per seed (default {DEFAULT.eval_episodes})")
     parser.add_argument("--set", dest="assignments", action="append", default=[],
@@ -62,7 +66,8 @@ def main(args: argparse.Namespace) -> int:
         if not todo:
             raise ValueError("no cell has these scenarios, grid sizes, bulldozers and learners")
         protocol = Protocol(seeds=args.seeds, episodes=args.episodes, demos=args.demos,
-                            frames=args.frames, eval_episodes=args.eval_episodes)
+                            frames=args.frames, eval_episodes=args.eval_episodes,
+                            value_budget=args.value_budget)
         options = suite_options(args.assignments, preset="paper", suite="benchmark")
         jobs = args.jobs or max(1, (os.cpu_count() or 1) // args.workers)
         from baselines.experiments.multi.benchmark import benchmark

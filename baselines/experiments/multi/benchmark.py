@@ -101,9 +101,9 @@ def _heuristic_cell(cell, protocol, options, cell_dir, workers):
 def _value_cell(cell, protocol, options, cell_dir, workers):
     fire = cell_fire_config(cell, options["fire"])
     demos = DemoSource.generated(protocol.demos, policy="team")
+    episodes, budget = value_budget(cell, protocol)
     cfg = run_config(fire, learner_config(cell, options["learner"]), list(range(protocol.seeds)),
-                     protocol.episodes, demos, checkpoint_every=max(50, protocol.episodes // 10),
-                     threads=1, workers=workers, command=None)
+                     episodes, demos, threads=1, workers=workers, command=None, **budget)
     stats = train_or_resume(cell_dir, cfg)
     d = read_episodes(cell_dir)
     runs = TrainedRuns(cell_dir)
@@ -117,6 +117,17 @@ def _value_cell(cell, protocol, options, cell_dir, workers):
             greedy_summary(log)))
     record_gif(runs.policy(done.best_seed()), fire, cell_dir / GIF, seed=eval_seed(GIF_SEED))
     return done
+
+
+def value_budget(cell: Cell, protocol: Protocol) -> tuple[int, dict]:
+    """A value learner's (episodes, run options) under ``protocol``: its episodes with a
+    checkpoint every tenth of them, or ``frames`` env steps (the episode count then never
+    binds: an episode takes a step at least) with a checkpoint about every tenth of them
+    if the episodes take N^2 steps, half the step limit."""
+    if protocol.value_budget == "episodes":
+        return protocol.episodes, dict(checkpoint_every=max(50, protocol.episodes // 10))
+    every = max(50, protocol.frames // (10 * cell.grid_size ** 2))
+    return protocol.frames, dict(checkpoint_every=every, max_env_steps=protocol.frames)
 
 
 def _benchmarl_cell(cell, protocol, options, cell_dir, workers):

@@ -13,8 +13,8 @@ binary planes only (the replay bit-packs observations) plus, at k > 1, the agent
 planes, so that a shared network can tell the bulldozers apart.
 
 The protocol (:class:`Protocol`): a value learner trains ``episodes`` episodes per seed
-after ``demos`` team demonstrations; a BenchMARL learner collects ``frames`` env steps per
-seed. Every cell's return is the mean of the last ``last_fraction`` of each seed's
+after ``demos`` team demonstrations (with ``value_budget="frames"``: ``frames`` env steps,
+as every other learner); a BenchMARL learner collects ``frames`` env steps per seed. Every cell's return is the mean of the last ``last_fraction`` of each seed's
 training episodes (a heuristic's: of its ``eval_episodes`` episodes), and the final policy
 of every seed plays ``eval_episodes`` greedy episodes for the outcome columns
 (containment, steps to containment, deaths, forest saved).
@@ -113,6 +113,9 @@ class Cell:
         return cls(scenario, int(n[1:]), int(k[1:]), learner)
 
 
+VALUE_BUDGETS = ("episodes", "frames")
+
+
 @dataclass(frozen=True)
 class Protocol:
     """How long each kind of learner trains and how its cells are measured."""
@@ -123,6 +126,7 @@ class Protocol:
     frames: int = 50_000           # BenchMARL learners: env steps collected per seed
     eval_episodes: int = 200       # greedy episodes per seed (heuristics: their episodes)
     last_fraction: float = 0.2     # the share of training episodes the return averages
+    value_budget: str = "episodes"  # value learners' budget: "episodes" or "frames" (env steps)
 
     def __post_init__(self):
         for f in ("seeds", "episodes", "frames", "eval_episodes"):
@@ -132,9 +136,17 @@ class Protocol:
             raise ValueError(f"protocol demos must be an integer >= 0, got {self.demos!r}")
         if not 0 < self.last_fraction <= 1:
             raise ValueError(f"protocol last_fraction must be in (0, 1], got {self.last_fraction!r}")
+        if self.value_budget not in VALUE_BUDGETS:
+            raise ValueError(f"protocol value_budget must be one of {VALUE_BUDGETS}, "
+                             f"got {self.value_budget!r}")
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The fields; ``value_budget`` only when not ``episodes``, so that the results of
+        a benchmark run before it existed keep their identity."""
+        out = dataclasses.asdict(self)
+        if self.value_budget == "episodes":
+            del out["value_budget"]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> "Protocol":

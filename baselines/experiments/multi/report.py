@@ -261,6 +261,15 @@ def _guide_folder(docs: Path) -> Path | None:
     return next((up for up in (docs, *docs.parents) if (up / "baselines.md").exists()), None)
 
 
+def _budget(p: Protocol) -> str:
+    if p.value_budget == "frames":
+        return (f"Every learner trains on {p.frames:,} env steps per seed, the value learners "
+                f"after {p.demos} team-heuristic demonstration episodes.")
+    return (f"Value learners train {p.episodes} episodes per seed after {p.demos} "
+            f"team-heuristic demonstration episodes; BenchMARL learners collect "
+            f"{p.frames:,} env steps per seed.")
+
+
 def _header(p: Protocol, docs: Path, copy_to: Path) -> list[str]:
     top = _guide_folder(docs)
     # as the repository names them: docs/... (a page written elsewhere, as the tests do,
@@ -278,9 +287,7 @@ def _header(p: Protocol, docs: Path, copy_to: Path) -> list[str]:
         f"`ffire report {results} --suite multi{flag}` rebuilds this page). The cells, "
         f"the rules and the protocol are described in [baselines.md]({guide}#the-multi-bulldozer-benchmark-ffire-benchmark-baselinesexperimentsmultipy).",
         "",
-        f"Protocol: {p.seeds} seeds per cell. Value learners train {p.episodes} episodes per "
-        f"seed after {p.demos} team-heuristic demonstration episodes; BenchMARL learners "
-        f"collect {p.frames:,} env steps per seed. **Return**: each seed's mean over the last "
+        f"Protocol: {p.seeds} seeds per cell. {_budget(p)} **Return**: each seed's mean over the last "
         f"{p.last_fraction:.0%} of its training episodes (a heuristic's: over its "
         f"{p.eval_episodes} episodes), then the mean over seeds with its 95 % Student-t "
         f"interval. **Greedy return, contained, steps to containment, deaths, forest saved**: "
