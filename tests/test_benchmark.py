@@ -218,6 +218,16 @@ def test_return_against_k_names_every_learner_when_the_last_panel_has_only_heuri
         ["team heuristic", "shared Dueling-SARSA"]]
 
 
+def test_curves_are_read_on_one_grid_of_env_steps_where_every_seed_has_them():
+    # seed 0: returns 0 at step 10, 10 at step 30; seed 1: 20 at step 20, 20 at step 40
+    x, mean, low, high = multi_figures.curve_band([[10, 30], [20, 40]], [[0.0, 10.0], [20.0, 20.0]])
+    assert x[0] == 20 and x[-1] == 30 and len(x) == multi_figures.CURVE_GRID
+    assert mean[0] == pytest.approx((5.0 + 20.0) / 2) and mean[-1] == pytest.approx(15.0)
+    assert low[0] < mean[0] < high[0]
+    one = multi_figures.curve_band([[10, 30]], [[0.0, 10.0]])
+    assert one[1][-1] == 10.0 and np.isnan(one[2]).all()
+
+
 def test_the_committed_ablation_tables_regenerate_from_the_committed_results():
     for root in sorted(p for p in (DOCS / "results" / "ablations").iterdir() if p.is_dir()):
         block = read_block(DOCS / "baselines.md", f"ablations: {root.name}")

@@ -54,10 +54,26 @@ def return_vs_k(results: list[dict], scenario: str, path: Path) -> None:
     _save(fig, path, plt)
 
 
+CURVE_GRID = 100  # env-step points a panel's curves are read at
+
+
+def curve_band(steps: list[list[int]], returns: list[list[float]]):
+    """The seeds' learning curves (each block's return at its env steps) read on one grid
+    of env steps, from the latest first point to the earliest last one (where every seed
+    has a point), linear between points: (env steps, mean over seeds, 95 % Student-t
+    interval low, high). With one seed the interval is NaN."""
+    lo, hi = max(s[0] for s in steps), min(s[-1] for s in steps)
+    x = np.linspace(lo, hi, CURVE_GRID) if hi > lo else np.array([float(lo)])
+    ys = np.array([np.interp(x, s, r) for s, r in zip(steps, returns)])
+    st = [seed_stats(ys[:, i]) for i in range(len(x))]
+    return (x, np.array([t["mean"] for t in st]), np.array([t["ci_low"] for t in st]),
+            np.array([t["ci_high"] for t in st]))
+
+
 def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
     """One panel per (N, k) with learners: each learner's return per block of training
-    episodes (mean over seeds, at the seeds' mean env steps), the team heuristic's mean as
-    a dashed line."""
+    episodes against env steps (:func:`curve_band`: the mean over seeds with its 95 %
+    band), the team heuristic's mean as a dashed line."""
     plt = pyplot()
     rs = [r for r in results if r["scenario"] == scenario]
     panels = sorted({(r["grid_size"], r["n_bulldozers"]) for r in rs
@@ -71,10 +87,9 @@ def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
         for r in rs:
             if (r["grid_size"], r["n_bulldozers"]) != (n, k) or r["learner_kind"] == "heuristic":
                 continue
-            m = min(len(c) for c in r["curve_return"])
-            y = np.mean([c[:m] for c in r["curve_return"]], axis=0)
-            x = np.mean([c[:m] for c in r["curve_steps"]], axis=0)
+            x, y, low, high = curve_band(r["curve_steps"], r["curve_return"])
             ax.plot(x, y, lw=1.2, label=LEARNERS[r["learner"]].label, color=_color(r["learner"]))
+            ax.fill_between(x, low, high, color=_color(r["learner"]), alpha=0.15, lw=0)
         team = [r for r in rs if (r["grid_size"], r["n_bulldozers"], r["learner"]) == (n, k, "team")]
         if team:
             ax.axhline(np.mean(team[0]["final_mean"]), color="k", ls="--", lw=1, label="team heuristic")
