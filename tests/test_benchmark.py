@@ -41,8 +41,8 @@ def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
     assert {c.grid_size for c in all_cells if c.learner in ("mappo", "dq", "vdn-ds")} == {14}
     assert {c.grid_size for c in all_cells if c.learner == "ds"} == {14, 20}
     assert "wildland-wind_N20_k4_ds" in names and "paper_N20_k4_ds" not in names  # the cut
-    # the first edition's 71 cells, and issue 31's two learners on 14 x 14
-    assert len(names) == len(all_cells) == 71 + 2 * 6
+    # the first edition's 71 cells, issue 31's two learners on 14 x 14
+    assert len(names) == len(all_cells) == 71 + 2 * 6 + 6  # and SB3 on 14 x 14
     assert {c.name for c in all_cells if c.learner.startswith("mdq")} == {
         f"{s}_N14_k{k}_{ln}" for s in ("wildland-wind", "paper") for k in (1, 2, 4)
         for ln in ("mdq", "mdq-cnn")}

@@ -3,7 +3,7 @@
 :mod:`baselines.experiments.multi.cells`, the results in ``docs/multi_bulldozer.md``).
 
 By default every cell of the benchmark with its protocol (5 seeds; value learners 1000
-episodes after 1000 team demonstrations; BenchMARL learners 50,000 frames). Options
+episodes after 1000 team demonstrations; BenchMARL and SB3 learners 50,000 frames). Options
 narrow the cells (``--scenarios``, ``--grid-sizes``, ``--bulldozers``, ``--learners``) or
 change the protocol and, with ``--set KEY=VALUE``, any ``FireConfig`` or ``LearnerConfig``
 field of every cell; all of them but the cell choice are part of the benchmark's identity.
@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demos", type=int_at_least(0), default=DEFAULT.demos,
                         help=f"value learners: team demonstration episodes per seed (default {DEFAULT.demos})")
     parser.add_argument("--frames", type=positive_int, default=DEFAULT.frames,
-                        help=f"BenchMARL learners (value learners too with --value-budget "
+                        help=f"BenchMARL and SB3 learners (value learners too with --value-budget "
                              f"frames): env steps per seed (default {DEFAULT.frames})")
     parser.add_argument("--value-budget", choices=VALUE_BUDGETS, default=DEFAULT.value_budget,
                         help="value learners train --episodes episodes or --frames env steps "

@@ -3,10 +3,10 @@
 The multi-bulldozer suite on the skeleton of :func:`baselines.experiments.suite.run_suite`.
 Each cell (:mod:`baselines.experiments.multi.cells`) runs in its own process and writes
 ``OUT/results/<cell>.json``; its working files (a value learner's ``ffire train`` folder,
-a BenchMARL learner's finished seeds, the GIF of its best seed) go to
+a library learner's (BenchMARL, SB3) finished seeds, the GIF of its best seed) go to
 ``OUT/settings/<cell>/``. Started again with the same arguments, finished cells are
 skipped and an unfinished one continues: a value learner from its last checkpoint
-(with the results of an uninterrupted run), a BenchMARL learner from its last finished
+(with the results of an uninterrupted run), a library learner from its last finished
 seed. Other arguments for a benchmark that exists are refused. The processes are the
 same backends as ``ffire reproduce``'s (:mod:`baselines.runs.jobs`).
 
@@ -73,7 +73,8 @@ def run_cell(root: str, cell: Cell, protocol: dict, options: dict, workers: int 
     cell_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     kind = LEARNERS[cell.learner].kind
-    run = {"heuristic": _heuristic_cell, "value": _value_cell, "benchmarl": _benchmarl_cell}[kind]
+    run = {"heuristic": _heuristic_cell, "value": _value_cell, "benchmarl": _benchmarl_cell,
+           "sb3": _sb3_cell}[kind]
     done = run(cell, protocol, options, cell_dir, workers)
     result = dict(kind=RESULT_KIND, name=cell.name, scenario=cell.scenario,
                   grid_size=cell.grid_size, n_bulldozers=cell.n_bulldozers,
@@ -131,12 +132,26 @@ def value_budget(cell: Cell, protocol: Protocol) -> tuple[int, dict]:
 
 
 def _benchmarl_cell(cell, protocol, options, cell_dir, workers):
-    """Seed by seed; a finished seed's rows and greedy summary are kept in
-    ``seed_<s>.json`` (with its GIF), so a stopped cell restarts at the seed it was on."""
     from baselines.experiments.multi.benchmarl_cell import train_seed
 
-    fire = cell_fire_config(cell, options["fire"])
     algorithm = LEARNERS[cell.learner].option("algorithm")
+    return _library_cell(cell, protocol, options, cell_dir, lambda fire, seed, frames, work:
+                         train_seed(fire, algorithm, seed, frames, work))
+
+
+def _sb3_cell(cell, protocol, options, cell_dir, workers):
+    from baselines.experiments.multi.sb3_cell import train_seed
+
+    return _library_cell(cell, protocol, options, cell_dir, lambda fire, seed, frames, work:
+                         train_seed(fire, seed, frames))
+
+
+def _library_cell(cell, protocol, options, cell_dir, train_seed):
+    """A library's learner (BenchMARL, SB3), seed by seed: ``train_seed(fire, seed,
+    frames, work folder)`` gives (training episodes as rows, greedy policy). A finished
+    seed's rows and greedy summary are kept in ``seed_<s>.json`` (with its GIF), so a
+    stopped cell restarts at the seed it was on."""
+    fire = cell_fire_config(cell, options["fire"])
     identity = cell_identity(cell, protocol, options)
     done = CellRun()
     for s in range(protocol.seeds):
@@ -149,9 +164,9 @@ def _benchmarl_cell(cell, protocol, options, cell_dir, workers):
             done.seeds.append(saved)
             continue
         t0 = time.perf_counter()
-        work = cell_dir / f"benchmarl_{s}"
-        rows, policy = train_seed(fire, algorithm, benchmarl_seed(s), protocol.frames, work)
-        shutil.rmtree(work, ignore_errors=True)  # BenchMARL's own folder: nothing we read
+        work = cell_dir / f"library_{s}"
+        rows, policy = train_seed(fire, library_seed(s), protocol.frames, work)
+        shutil.rmtree(work, ignore_errors=True)  # the library's own folder: nothing we read
         r = np.array([row[0] for row in rows])
         lengths = np.array([row[1] for row in rows])
         log = run_episodes(policy, fire, protocol.eval_episodes, seed=eval_seed(s))
@@ -164,10 +179,10 @@ def _benchmarl_cell(cell, protocol, options, cell_dir, workers):
     return done
 
 
-def benchmarl_seed(seed: int) -> int:
-    """BenchMARL's seed for seed ``seed``: from its own stream (BenchMARL seeds its env
-    copies ``seed + i``, so seeds 0, 1, ... would share envs); below 2^31, as numpy's
-    global seeding needs."""
+def library_seed(seed: int) -> int:
+    """A library's seed for seed ``seed``: from its own stream (BenchMARL seeds its env
+    copies ``seed + i``, SB3 its grids, so seeds 0, 1, ... would share envs); below 2^31,
+    as numpy's global seeding needs."""
     return stream_seed(seed, Stream.ENV) % 2**31
 
 

@@ -14,8 +14,9 @@ planes, so that a shared network can tell the bulldozers apart.
 
 The protocol (:class:`Protocol`): a value learner trains ``episodes`` episodes per seed
 after ``demos`` team demonstrations (with ``value_budget="frames"``: ``frames`` env steps,
-as every other learner); a BenchMARL learner collects ``frames`` env steps per seed. Every cell's return is the mean of the last ``last_fraction`` of each seed's
-training episodes (a heuristic's: of its ``eval_episodes`` episodes), and the final policy
+as every other learner); a library learner (BenchMARL, SB3) collects ``frames`` env
+steps per seed. Every cell's return is the mean of the last ``last_fraction`` of each
+seed's training episodes (a heuristic's: of its ``eval_episodes`` episodes), and the final policy
 of every seed plays ``eval_episodes`` greedy episodes for the outcome columns
 (containment, steps to containment, deaths, forest saved).
 """
@@ -44,7 +45,7 @@ BENCHMARK_SCENARIOS: dict[str, dict] = {
 class Learner:
     name: str          # short name in cell names and on the command line
     label: str         # as the report prints it
-    kind: str          # "heuristic" | "value" | "benchmarl"
+    kind: str          # "heuristic" | "value" | "benchmarl" | "sb3"
     options: tuple = ()  # (key, value) pairs: the LearnerConfig changes, the heuristic, ...
     fire: tuple = ()   # (key, value) pairs: the FireConfig changes the learner needs (its view)
     grid_sizes: tuple = (14, 20)  # the N it runs on
@@ -90,6 +91,9 @@ LEARNERS: dict[str, Learner] = {ln.name: ln for ln in (
              ("net", "cnn-flat"), ("hidden", 256)),
             fire=(("observation_view", "egocentric"), ("view_radius", 6)),
             grid_sizes=(14,)),
+    # the off-the-shelf single-agent library, one policy shared by the bulldozers
+    # (baselines/experiments/multi/sb3_cell.py)
+    Learner("sb3-ppo", "MaskablePPO (SB3, shared)", "sb3", grid_sizes=(14,)),
 )}
 
 GRID_SIZES = (14, 20, 32)
@@ -123,7 +127,7 @@ class Protocol:
     seeds: int = 5                 # seeds per cell
     episodes: int = 1000           # value learners: training episodes per seed
     demos: int = 1000              # value learners: team demonstration episodes per seed
-    frames: int = 50_000           # BenchMARL learners: env steps collected per seed
+    frames: int = 50_000           # BenchMARL and SB3 learners: env steps collected per seed
     eval_episodes: int = 200       # greedy episodes per seed (heuristics: their episodes)
     last_fraction: float = 0.2     # the share of training episodes the return averages
     value_budget: str = "episodes"  # value learners' budget: "episodes" or "frames" (env steps)

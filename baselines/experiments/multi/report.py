@@ -266,7 +266,7 @@ def _budget(p: Protocol) -> str:
         return (f"Every learner trains on {p.frames:,} env steps per seed, the value learners "
                 f"after {p.demos} team-heuristic demonstration episodes.")
     return (f"Value learners train {p.episodes} episodes per seed after {p.demos} "
-            f"team-heuristic demonstration episodes; BenchMARL learners collect "
+            f"team-heuristic demonstration episodes; BenchMARL and SB3 learners collect "
             f"{p.frames:,} env steps per seed.")
 
 

@@ -2,7 +2,7 @@
 training episodes, learning curves against env steps, and the outcomes of greedy play.
 
 Shared by every kind of learner, so that each column of ``docs/multi_bulldozer.md``
-means the same for a heuristic, a value learner and a BenchMARL learner.
+means the same for a heuristic, a value learner and a library's (BenchMARL, SB3).
 """
 
 from __future__ import annotations
