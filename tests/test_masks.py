@@ -291,3 +291,16 @@ def test_evaluate_plays_an_egocentric_cnn_on_another_grid_size_with_the_same_wei
     assert cli.main(["evaluate", str(flat), "--grid-size", "11", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "trained on observations of shape" in err and "grid_size=11" in err
+
+
+def test_a_library_policy_may_move_a_dead_or_boxed_in_bulldozer_anywhere():
+    from types import SimpleNamespace
+
+    from baselines.learning.masks import core_allowed_moves
+
+    masks = np.array([[[1, 0, 0, 1], [0, 0, 0, 0], [0, 1, 0, 0]]], np.int8)  # (B=1, k=3, 4)
+    core = SimpleNamespace(action_masks=lambda: masks.copy(),
+                           alive=np.array([[True, True, False]]))
+    got = core_allowed_moves(core)
+    assert got.dtype == np.bool_ and got.tolist() == [[[True, False, False, True],
+                                                       [True] * 4, [True] * 4]]

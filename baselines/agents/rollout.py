@@ -156,6 +156,33 @@ class RunningEpisodes:
         self.died[idx] = False
 
 
+class TeamEpisodeCounter:
+    """Training episodes counted from another library's steps as :func:`run_episodes`
+    counts them (:func:`team_reward`: per step, the mean reward of the bulldozers alive
+    at its start): ``rows`` of (return, length, whether a bulldozer died, whether the
+    fire was contained), in the order they end, env by env within a step. A mixin for
+    the libraries' callbacks: :meth:`start_counting`, then :meth:`count_step` per step."""
+
+    def start_counting(self, n_envs: int, k: int) -> None:
+        self.rows: list[tuple[float, int, bool, bool]] = []
+        self.running = RunningEpisodes(n_envs)
+        self.alive_before = np.ones((n_envs, k), np.bool_)
+
+    def count_step(self, rewards: np.ndarray, alive: np.ndarray, died: np.ndarray,
+                   done: np.ndarray, contained: np.ndarray) -> None:
+        """One step of every env: the bulldozers' (E, k) rewards, alive and died after
+        it, and the envs' (E,) done and contained."""
+        self.running.add(np.ones(len(done), np.bool_), team_reward(rewards, self.alive_before),
+                         died.any(axis=1))
+        self.alive_before = np.array(alive, np.bool_)
+        for e in np.flatnonzero(done):
+            r = self.running
+            self.rows.append((float(r.ret[e]), int(r.length[e]), bool(r.died[e]),
+                              bool(contained[e])))
+            r.clear(e)
+            self.alive_before[e] = True
+
+
 class _Recorder:
     """The running episodes of a batch and the rows of the episodes that ended."""
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ffire_marl.info import make_dead_inert
 
 
 def allowed_moves(mask):
@@ -22,6 +23,15 @@ def allowed_moves(mask):
         return mask | ~mask.any(dim=-1, keepdim=True)
     mask = np.asarray(mask).astype(np.bool_)
     return mask | ~mask.any(axis=-1, keepdims=True)
+
+
+def core_allowed_moves(core) -> np.ndarray:
+    """(B, k, A) bool: the moves each bulldozer of ``core`` may make, as a masked policy
+    of another library plays them: a dead bulldozer's all (as the env shows it,
+    :func:`ffire_marl.info.make_dead_inert`), a boxed-in one's all (:func:`allowed_moves`)."""
+    masks = {"action_mask": core.action_masks(), "alive": core.alive}
+    make_dead_inert(masks)
+    return allowed_moves(masks["action_mask"])
 
 
 def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -26,9 +26,9 @@ from benchmarl.models import MlpConfig
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from baselines.agents.rollout import RunningEpisodes, team_reward
+from baselines.agents.rollout import TeamEpisodeCounter
+from baselines.learning.masks import core_allowed_moves
 from ffire_marl.config import FireConfig
-from ffire_marl.info import make_dead_inert
 from ffire_marl.integrations.benchmarl import GROUP, ForestFireTask
 
 ALGORITHMS = {"mappo": MappoConfig, "qmix": QmixConfig}
@@ -52,10 +52,9 @@ def experiment_config(frames: int, folder) -> ExperimentConfig:
     return cfg
 
 
-class EpisodeRecorder(Callback):
-    """Every training episode BenchMARL's collector finishes: return, length, whether a
-    bulldozer died, whether the fire was contained (in the order they end, env by env
-    within a batch)."""
+class EpisodeRecorder(Callback, TeamEpisodeCounter):
+    """Every training episode BenchMARL's collector finishes (:class:`TeamEpisodeCounter`;
+    the envs' count is known at the first batch)."""
 
     def __init__(self):
         super().__init__()
@@ -71,19 +70,9 @@ class EpisodeRecorder(Callback):
         done = nxt["done"].numpy().reshape(rewards.shape[:2])
         E, T, k = rewards.shape
         if self.running is None:
-            self.running = RunningEpisodes(E)
-            self.alive_before = np.ones((E, k), np.bool_)
-        everyone = np.ones(E, np.bool_)
+            self.start_counting(E, k)
         for t in range(T):
-            self.running.add(everyone, team_reward(rewards[:, t], self.alive_before),
-                             died[:, t].any(axis=1))
-            self.alive_before = alive[:, t].copy()
-            for e in np.flatnonzero(done[:, t]):
-                r = self.running
-                self.rows.append((float(r.ret[e]), int(r.length[e]), bool(r.died[e]),
-                                  bool(contained[e, t])))
-                r.clear(e)
-                self.alive_before[e] = True
+            self.count_step(rewards[:, t], alive[:, t], died[:, t], done[:, t], contained[:, t])
 
 
 class GreedyBenchmarlPolicy:
@@ -96,10 +85,7 @@ class GreedyBenchmarlPolicy:
 
     def __call__(self, obs: np.ndarray, core) -> np.ndarray:
         B, k = obs.shape[:2]
-        masks = {"action_mask": core.action_masks(), "alive": core.alive}
-        make_dead_inert(masks)  # as the task's env shows a dead bulldozer
-        mask = masks["action_mask"].astype(bool)
-        mask[~mask.any(axis=-1)] = True  # a boxed-in bulldozer: any move, as masked sampling needs one
+        mask = core_allowed_moves(core)  # masked sampling needs a move in every row
         td = TensorDict({GROUP: TensorDict({
             "observation": torch.as_tensor(obs, dtype=torch.float32).reshape(B, k, -1),
             "action_mask": torch.as_tensor(mask)}, batch_size=[B, k])}, batch_size=[B])

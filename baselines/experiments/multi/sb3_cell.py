@@ -23,24 +23,21 @@ import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 
-from baselines.agents.rollout import RunningEpisodes, team_reward
+from baselines.agents.rollout import TeamEpisodeCounter
+from baselines.learning.masks import core_allowed_moves
 from ffire_marl.config import FireConfig
-from ffire_marl.info import make_dead_inert
 from ffire_marl.integrations.sb3 import ForestFireVecEnv
 
 GRIDS = 8  # grids per vector env: 8·k sub-envs, 2048 steps each per rollout
 
 
-class EpisodeRecorder(BaseCallback):
-    """Every training episode the rollouts finish, grid by grid: (return, length, whether
-    a bulldozer died, whether the fire was contained)."""
+class EpisodeRecorder(BaseCallback, TeamEpisodeCounter):
+    """Every training episode the rollouts finish, grid by grid (:class:`TeamEpisodeCounter`)."""
 
     def __init__(self, grids: int, k: int):
         super().__init__()
         self.grids, self.k = grids, k
-        self.rows: list[tuple[float, int, bool, bool]] = []
-        self.running = RunningEpisodes(grids)
-        self.alive_before = np.ones((grids, k), np.bool_)
+        self.start_counting(grids, k)
 
     def _by_grid(self, key: str) -> np.ndarray:
         return np.array([info[key] for info in self.locals["infos"]]).reshape(self.grids, self.k)
@@ -48,16 +45,8 @@ class EpisodeRecorder(BaseCallback):
     def _on_step(self) -> bool:
         rewards = np.asarray(self.locals["rewards"], np.float64).reshape(self.grids, self.k)
         done = np.asarray(self.locals["dones"]).reshape(self.grids, self.k)[:, 0]
-        died, contained = self._by_grid("died"), self._by_grid("contained")[:, 0]
-        self.running.add(np.ones(self.grids, np.bool_), team_reward(rewards, self.alive_before),
-                         died.any(axis=1))
-        self.alive_before = self._by_grid("alive").astype(bool)
-        for b in np.flatnonzero(done):
-            r = self.running
-            self.rows.append((float(r.ret[b]), int(r.length[b]), bool(r.died[b]),
-                              bool(contained[b])))
-            r.clear(b)
-            self.alive_before[b] = True
+        self.count_step(rewards, self._by_grid("alive"), self._by_grid("died"), done,
+                        self._by_grid("contained")[:, 0])
         return True
 
 
@@ -71,10 +60,7 @@ class GreedyMaskablePolicy:
 
     def __call__(self, obs: np.ndarray, core) -> np.ndarray:
         B, k = obs.shape[:2]
-        masks = {"action_mask": core.action_masks(), "alive": core.alive}
-        make_dead_inert(masks)
-        mask = masks["action_mask"].astype(bool).reshape(B * k, -1)
-        mask[~mask.any(axis=-1)] = True  # a boxed-in bulldozer: any move
+        mask = core_allowed_moves(core).reshape(B * k, -1)
         actions, _ = self.model.predict(obs.reshape(B * k, *obs.shape[2:]), action_masks=mask,
                                         deterministic=True)
         return np.asarray(actions, np.int64).reshape(B, k)
