@@ -15,10 +15,12 @@ their env steps/s (one env step = one step of one fire, all its bulldozers) is t
 of docs/benchmark_notes.md. The fires are those of early training (high epsilon), as in the
 cells' first thousand episodes. ``--sweep`` adds ``mdq`` at other replay ratios and envs per
 seed (``LearnerConfig.replay_ratio``, ``envs_per_run``): what the loop's speed is bound by.
+``--learners`` times other value learners of the benchmark beside ``ds`` (its
+``--sweep`` then varies the first of them).
 
     python benchmarks/learner_preset_speed.py [--scenario paper] [--grid-size 14]
                                               [--bulldozers 2] [--seconds 10] [--rounds 3]
-                                              [--sweep]
+                                              [--learners mdq ...] [--sweep]
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ SEEDS = list(range(5))  # a cell's seeds, stacked in one process
 DEMOS = 20  # team demonstration episodes per seed: enough to pass the learning start
 
 
-SWEEP = [dict(replay_ratio=r, envs_per_run=e) for e in (8, 32) for r in (0.25, 1 / 16, 1 / 64)]
-"""--sweep: the mdq variants timed beside the two learners."""
+SWEEP = [dict(replay_ratio=r, envs_per_run=e) for e in (8, 32)
+         for r in (0.25, 1 / 16, 1 / 32, 1 / 64)]
+"""--sweep: the variants of the first ``--learners`` learner timed beside the others."""
 
 
 def trainer(scenario: str, n: int, k: int, learner: str, **changes) -> Trainer:
@@ -63,16 +66,21 @@ def main() -> None:
     ap.add_argument("--bulldozers", type=int, default=2)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--sweep", action="store_true", help="also mdq at other replay ratios and "
-                                                         "envs per seed")
+    ap.add_argument("--learners", nargs="+", default=["mdq"],
+                    help="value learners of the benchmark timed beside ds (default mdq)")
+    ap.add_argument("--sweep", action="store_true", help="also the first of --learners at other "
+                                                         "replay ratios and envs per seed")
     args = ap.parse_args()
     torch.set_num_threads(1)
     where = (args.scenario, args.grid_size, args.bulldozers)
-    trainers = {n: trainer(*where, n) for n in ("ds", "mdq")}
+    trainers = {n: trainer(*where, n) for n in dict.fromkeys(["ds", *args.learners])}
+    swept = args.learners[0]
     for changes in SWEEP if args.sweep else []:
-        name = f"mdq E={changes['envs_per_run']} ratio={changes['replay_ratio']:.4g}"
-        if name != "mdq E=8 ratio=0.25":  # the preset itself
-            trainers[name] = trainer(*where, "mdq", **changes)
+        preset = trainers[swept].lcfg
+        if (changes["envs_per_run"], changes["replay_ratio"]) != (preset.envs_per_run,
+                                                                  preset.replay_ratio):
+            name = f"{swept} E={changes['envs_per_run']} ratio={changes['replay_ratio']:.4g}"
+            trainers[name] = trainer(*where, swept, **changes)
     names = tuple(trainers)
     best = dict.fromkeys(names, 0.0)
     for _ in range(args.rounds):
@@ -82,7 +90,7 @@ def main() -> None:
           f"{len(SEEDS)} stacked seeds, 1 thread, best of {args.rounds} x {args.seconds:g} s")
     for n in names:
         tr = trainers[n]
-        print(f"  {n:<24} {best[n]:7.0f} env steps/s, {best[n] / best['ds']:5.2f}x ds  "
+        print(f"  {n:<32} {best[n]:7.0f} env steps/s, {best[n] / best['ds']:5.2f}x ds  "
               f"({tr.E} env(s) per seed, {tr.lcfg.replay_ratio:.4g} updates of "
               f"{tr.lcfg.batch_size} per env step)")
 

@@ -18,7 +18,8 @@ from baselines.experiments.generated import block_body, read_block
 from baselines.experiments.multi.ablations import table as ablation_table
 from baselines.experiments.multi.ablations import variants as ablation_variants
 from baselines.experiments.multi.benchmark import benchmark, eval_seed, run_cell
-from baselines.experiments.multi.cells import LEARNERS, Cell, Protocol, cell_fire_config, cells
+from baselines.experiments.multi.cells import (EDITIONS, LEARNERS, Cell, Protocol,
+                                               cell_fire_config, cells)
 from baselines.experiments.multi.report import (REPORT, beats_team, cost, cost_by_learner,
                                                write_multi_report)
 from baselines.experiments.multi.results import greedy_summary, training_summary
@@ -29,25 +30,50 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 TINY = Protocol(seeds=2, episodes=12, demos=4, frames=400, eval_episodes=6)
 
 
-def test_each_learner_runs_on_its_own_grid_sizes_and_bulldozers():
-    all_cells = cells()
+def check_cells(all_cells, number):
     for c in all_cells:
         ln = LEARNERS[c.learner]
         assert c.grid_size in ln.grid_sizes and c.n_bulldozers in ln.bulldozers
-        assert (c.scenario, c.grid_size, c.n_bulldozers) not in ln.cut
+        assert (c.learner, c.scenario, c.grid_size, c.n_bulldozers) not in EDITIONS[number].cut
         assert Cell.from_name(c.name) == c
+    kinds = [LEARNERS[c.learner].kind for c in all_cells]
+    assert kinds.index("value") > len(kinds) - 1 - kinds[::-1].index("heuristic")  # heuristics first
+    assert len({c.name for c in all_cells}) == len(all_cells)
+
+
+def test_the_first_editions_cells():
+    all_cells = cells(edition_number=1)
+    check_cells(all_cells, 1)
     names = {c.name for c in all_cells}
     assert not any(c.learner == "vdn-ds" and c.n_bulldozers == 1 for c in all_cells)
     assert {c.grid_size for c in all_cells if c.learner in ("mappo", "dq", "vdn-ds")} == {14}
     assert {c.grid_size for c in all_cells if c.learner == "ds"} == {14, 20}
     assert "wildland-wind_N20_k4_ds" in names and "paper_N20_k4_ds" not in names  # the cut
-    # the first edition's 71 cells, issue 31's two learners on 14 x 14
-    assert len(names) == len(all_cells) == 71 + 2 * 6 + 6  # and SB3 on 14 x 14
-    assert {c.name for c in all_cells if c.learner.startswith("mdq")} == {
-        f"{s}_N14_k{k}_{ln}" for s in ("wildland-wind", "paper") for k in (1, 2, 4)
-        for ln in ("mdq", "mdq-cnn")}
-    kinds = [LEARNERS[c.learner].kind for c in all_cells]
-    assert kinds.index("value") > len(kinds) - 1 - kinds[::-1].index("heuristic")  # heuristics first
+    assert len(all_cells) == 71
+
+
+def test_the_second_editions_cells():
+    all_cells = cells()
+    check_cells(all_cells, 2)
+    learners = {c.learner for c in all_cells}
+    assert set(EDITIONS[2].learners) == learners and not learners & {"mappo", "qmix", "mdq"}
+    # every learner plays the wind fire at k = 4 (the edition's goal against k clockwise agents)
+    assert {c.learner for c in all_cells if (c.scenario, c.grid_size, c.n_bulldozers)
+            == ("wildland-wind", 14, 4)} == learners
+    # a learner named outside its edition runs on all its N and k
+    assert len(cells(learners=("mdq",))) == 6 and len(cells(learners=("ds",), edition_number=1)) == 11
+    assert not any(LEARNERS[c.learner].option("mixer") == "vdn" and c.n_bulldozers == 1
+                   for c in all_cells)  # VDN of one agent is the independent learner
+    assert {c.grid_size for c in all_cells if c.learner == "modern-cnn"} <= {14, 20, 32}
+    assert {c.grid_size for c in all_cells if c.learner == "modern-mlp"} <= {14, 20}
+
+
+def test_the_second_editions_learners_see_no_agent_id_planes():
+    for name in EDITIONS[2].learners:
+        planes = cell_fire_config(Cell("wildland-wind", 14, 4, name)).observation_planes
+        assert planes == ("non_burnable",) if name != "ds" else planes == ("non_burnable", "agent_id")
+    assert cell_fire_config(Cell("paper", 14, 2, "modern-cnn")).observation_view == "egocentric"
+    assert cell_fire_config(Cell("paper", 14, 2, "mdq")).observation_planes == ("agent_id",)
 
 
 def test_a_cells_rules():
@@ -166,42 +192,37 @@ def test_report_has_a_table_per_scenario_and_size_the_figures_and_gifs(tiny_benc
     assert text_again == text
 
 
-def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
-    folder = DOCS / "results" / "multi"
-    out = write_multi_report(folder, tmp_path)
-    assert out.read_text() == (DOCS / REPORT).read_text()
-    shown = [line for line in out.read_text().splitlines() if "](figures/multi/" in line]
+@pytest.mark.parametrize("page", ["multi_v1", "modern_learners"])
+def test_a_committed_page_regenerates_from_its_committed_results_and_says_how(page, tmp_path):
+    """The first edition's page and the modern learners' (issue 31) live below docs/:
+    each rebuilds byte for byte from its committed results, its header names its own
+    results and --docs, its link to the guide climbs to it, and its GIFs are there."""
+    committed = DOCS / "results" / page
+    docs = tmp_path / "docs"
+    shutil.copytree(committed, docs / "results" / page)
+    (docs / "baselines.md").write_text("# the guide\n")
+    out = write_multi_report(docs / "results" / page / "results" / "multi", docs / "results" / page)
+    text = out.read_text()
+    assert text == (committed / REPORT).read_text()
+    assert (f"`ffire report docs/results/{page}/results/multi --suite multi --docs "
+            f"docs/results/{page}`") in text
+    assert "](../../baselines.md#" in text
+    shown = [line for line in text.splitlines() if "](figures/multi/" in line]
     assert shown
     for line in shown:
         for part in line.split("](")[1:]:
-            assert (tmp_path / part.split(")")[0]).exists()
-
-
-def test_a_page_below_the_docs_folder_regenerates_and_says_how(tmp_path):
-    """The modern learners' page (issue 31) lives below docs/: its header names its own
-    results and --docs, and its link to the guide climbs to it."""
-    page = DOCS / "results" / "modern_learners"
-    docs = tmp_path / "docs"
-    shutil.copytree(page, docs / "results" / "modern_learners")
-    (docs / "baselines.md").write_text("# the guide\n")
-    out = write_multi_report(docs / "results" / "modern_learners" / "results" / "multi",
-                             docs / "results" / "modern_learners")
-    text = out.read_text()
-    assert text == (page / REPORT).read_text()
-    assert ("`ffire report docs/results/modern_learners/results/multi --suite multi --docs "
-            "docs/results/modern_learners`") in text
-    assert "](../../baselines.md#" in text
+            assert (out.parent / part.split(")")[0]).exists()
 
 
 def test_the_readme_links_the_report_and_copies_none_of_its_rows():
     """Pasted tables drifted from the page: the README links it instead (tests/test_docs.py
     checks its links and that it types no figure by hand)."""
-    page = (DOCS / REPORT).read_text()
-    headline = page.split("## Headline\n", 1)[1].split("\n## ", 1)[0].strip()
     readme = (DOCS.parent / "README.md").read_text()
-    rows = [row for row in headline.splitlines() if row.startswith("| team heuristic |")]
-    assert len(rows) == 2 and not any(row in readme for row in rows)
-    assert f"(docs/{REPORT})" in readme
+    for page in (DOCS / "results" / "multi_v1" / REPORT,):
+        headline = page.read_text().split("## Headline\n", 1)[1].split("\n## ", 1)[0].strip()
+        rows = [row for row in headline.splitlines() if row.startswith("| team heuristic |")]
+        assert len(rows) == 2 and not any(row in readme for row in rows)
+        assert f"({page.relative_to(DOCS.parent).as_posix()})" in readme
 
 
 def test_return_against_k_names_every_learner_when_the_last_panel_has_only_heuristics(
@@ -311,3 +332,34 @@ def test_protocol_refuses_nonsense():
     with pytest.raises(ValueError, match="unknown protocol field"):
         Protocol.from_dict({"seeds": 2, "speed": 3})
     assert json.loads(json.dumps(TINY.to_dict())) == TINY.to_dict()
+
+
+def test_the_command_line_takes_an_editions_protocol_and_learners():
+    import argparse
+
+    from baselines.cli import benchmark as cli_benchmark
+    parser = argparse.ArgumentParser()
+    cli_benchmark.add_arguments(parser)
+    parse = lambda *a: parser.parse_args(["--out", "x", *a])  # noqa: E731
+    assert cli_benchmark.edition_protocol(parse("--edition", "1")) == Protocol()
+    second = cli_benchmark.edition_protocol(parse())
+    assert second == EDITIONS[2].protocol and second.value_budget == "frames"
+    assert cli_benchmark.edition_protocol(parse("--frames", "1000")).frames == 1000
+    assert cli_benchmark.edition_protocol(parse("--edition", "1", "--value-budget",
+                                                "frames")).episodes == Protocol().episodes
+    with pytest.raises(SystemExit):
+        parse("--edition", "3")
+
+
+def test_the_report_names_each_learners_cut_cells_by_its_edition():
+    from baselines.experiments.multi.report import cut_cells
+
+    results = [dict(learner="sb3-ppo"), dict(learner="team")]
+    lines = cut_cells(results, {"edition": 2})
+    sb3 = [line for line in lines if LEARNERS["sb3-ppo"].label in line]
+    assert len(sb3) == 1 and "paper 14×14 k = 1" in sb3[0] and "wildland-wind 14×14 k = 4" not in sb3[0]
+    assert sb3[0].count("k = ") == 11  # its 12 cells less the one it runs
+    assert not any(LEARNERS["team"].label in line for line in lines)  # heuristics: every cell
+    assert cut_cells(results, None) == []  # no edition: the first, where SB3 is no row
+    with pytest.raises(ValueError, match="unknown benchmark edition 7"):
+        cut_cells(results, {"edition": 7})

@@ -52,3 +52,24 @@ def test_a_trained_policy_plays_masked_through_our_runner(algorithm, tmp_path):
     assert rows and all(length >= 1 for _, length, _, _ in rows)
     log = run_episodes(policy, fire, 8, num_envs=4, seed=1)
     assert len(log) == 8 and not log.died.any()  # masked policies never step into fire
+
+
+@pytest.mark.parametrize("learner", ["ippo-cpu", "qmix-cpu"])
+def test_the_second_editions_learners_train_on_the_batched_env(learner, tmp_path):
+    from baselines.experiments.multi.cells import LEARNERS
+
+    option = LEARNERS[learner].option
+    fire = cell_fire_config(Cell("wildland-wind", 10, 2, learner))
+    # one batch of the shipped CPU config: 64 fires x 100 steps, so every episode that
+    # ended is at most 100 steps long
+    rows, policy = train_seed(fire, option("algorithm"), 3, 6400, tmp_path, option("route"))
+    lengths = [length for _, length, _, _ in rows]
+    assert rows and max(lengths) <= 100 and sum(lengths) <= 6400
+    log = run_episodes(policy, fire, 8, num_envs=4, seed=1)
+    assert len(log) == 8 and not log.died.any()
+
+
+def test_an_unknown_route_is_named(tmp_path):
+    fire = cell_fire_config(Cell("paper", 10, 2, "mappo"))
+    with pytest.raises(ValueError, match="unknown BenchMARL route 'serial'"):
+        train_seed(fire, "mappo", 0, 2000, tmp_path, route="serial")

@@ -47,8 +47,11 @@ def test_a_trained_shared_policy_plays_masked_through_our_runner():
 
 def test_the_sb3_learner_has_its_cells():
     assert LEARNERS["sb3-ppo"].kind == "sb3"
-    assert {c.name for c in cells(learners=("sb3-ppo",))} == {
-        f"{s}_N14_k{k}_sb3-ppo" for s in ("wildland-wind", "paper") for k in (1, 2, 4)}
+    # the second edition's budget leaves it one cell; named with the first, all its N and k
+    assert [c.name for c in cells(learners=("sb3-ppo",))] == ["wildland-wind_N14_k4_sb3-ppo"]
+    assert {c.name for c in cells(learners=("sb3-ppo",), edition_number=1)} == {
+        f"{s}_N{n}_k{k}_sb3-ppo" for s in ("wildland-wind", "paper") for n in (14, 20)
+        for k in (1, 2, 4)}
 
 
 def test_a_library_cell_runs_seed_by_seed_and_resumes_at_the_seed_it_was_on(tmp_path, monkeypatch):

@@ -29,8 +29,9 @@ import numpy as np
 from baselines.agents.heuristics import make_heuristic
 from baselines.agents.rollout import run_episodes
 from baselines.experiments.evaluate import TrainedRuns, record_gif
-from baselines.experiments.multi.cells import (LEARNERS, Cell, Protocol, cell_fire_config,
-                                               cell_identity, learner_config)
+from baselines.experiments.multi.cells import (EDITION, LEARNERS, Cell, Protocol,
+                                               cell_fire_config, cell_identity, edition,
+                                               learner_config)
 from baselines.experiments.multi.results import (CellRun, SeedResult, greedy_summary,
                                                  training_summary)
 from baselines.experiments.suite import WORK_DIR, merge_spec, result_path, run_suite
@@ -43,7 +44,7 @@ from baselines.runs.workers import train_or_resume
 
 BENCHMARK_FILE = "benchmark.json"
 BENCHMARK_FORMAT = "ffire-benchmark"
-BENCHMARK_KEYS = ("protocol", "options", "workers")  # the benchmark file's arguments
+BENCHMARK_KEYS = ("edition", "protocol", "options", "workers")  # the benchmark file's arguments
 RESULT_KIND = "multi-cell"
 GIF = "best.gif"
 
@@ -134,9 +135,10 @@ def value_budget(cell: Cell, protocol: Protocol) -> tuple[int, dict]:
 def _benchmarl_cell(cell, protocol, options, cell_dir, workers):
     from baselines.experiments.multi.benchmarl_cell import train_seed
 
-    algorithm = LEARNERS[cell.learner].option("algorithm")
+    learner = LEARNERS[cell.learner]
+    algorithm, route = learner.option("algorithm"), learner.option("route", "pettingzoo")
     return _library_cell(cell, protocol, options, cell_dir, lambda fire, seed, frames, work:
-                         train_seed(fire, algorithm, seed, frames, work))
+                         train_seed(fire, algorithm, seed, frames, work, route))
 
 
 def _sb3_cell(cell, protocol, options, cell_dir, workers):
@@ -208,14 +210,18 @@ def _check_finished(root: Path, cells: list[Cell], protocol: Protocol, options: 
 
 def benchmark(root: Path, cells: list[Cell], protocol: Protocol, *, options: dict | None = None,
               backend: str = "local", jobs: int = 2, workers: int = 1,
-              ray_address: str | None = "auto", progress: bool = True) -> list[dict]:
+              ray_address: str | None = "auto", progress: bool = True,
+              edition_number: int = EDITION) -> list[dict]:
     """Run every cell not yet finished under ``root``; returns the results of ``cells``.
 
     ``options``: ``{"fire": {...}, "learner": {...}}`` changes for every cell (``--set``).
-    ``workers``: processes per value-learner cell, its seeds split between them."""
+    ``workers``: processes per value-learner cell, its seeds split between them.
+    ``edition_number``: the edition the cells are of (the report names its cuts)."""
     root = Path(root)
     options = options or {"fire": {}, "learner": {}}
-    spec = dict(format=BENCHMARK_FORMAT, protocol=protocol.to_dict(), options=options,
+    edition(edition_number)  # an unknown edition fails here
+    spec = dict(format=BENCHMARK_FORMAT, edition=edition_number, protocol=protocol.to_dict(),
+                options=options,
                 workers=workers, cells=[c.name for c in cells], started=time.time())
     for c in cells:  # a bad --set fails here, naming the field, before anything is written
         cell_identity(c, protocol, options)

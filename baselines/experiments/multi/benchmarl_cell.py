@@ -1,11 +1,18 @@
-"""One seed of a BenchMARL learner (MAPPO, QMIX) on a benchmark cell, through the shipped
-task (:mod:`ffire_marl.integrations.benchmarl`): its training episodes and its final
-policy as a ``policy(obs, core)`` for :func:`baselines.agents.rollout.run_episodes`.
+"""One seed of a BenchMARL learner (MAPPO, IPPO, QMIX) on a benchmark cell, through the
+shipped task (:mod:`ffire_marl.integrations.benchmarl`): its training episodes and its
+final policy as a ``policy(obs, core)`` for :func:`baselines.agents.rollout.run_episodes`.
 
-BenchMARL's yaml defaults hold, except what a CPU budget needs (:func:`experiment_config`):
-the frames per seed, 2000 frames per collection, 100 optimizer steps per QMIX
-collection instead of 1000, a replay of 100,000 frames (the yaml's 10^6 would
-preallocate GBs), no evaluation, logging or checkpoints of BenchMARL's own. The
+Two routes (:data:`ROUTES`), each with its experiment config:
+
+* ``"batched"`` (the second edition): the task's batched TorchRL env under the shipped
+  CPU config (:func:`ffire_marl.integrations.benchmarl_cpu.cpu_experiment_config`: 64
+  fires per batch, few passes per batch), as a user of the integration runs it;
+* ``"pettingzoo"`` (the first edition's rows): PettingZoo copies in a ``SerialEnv``, with
+  BenchMARL's yaml defaults except what a CPU budget needs (:func:`pettingzoo_config`):
+  2000 frames per collection, 100 optimizer steps per QMIX collection instead of 1000, a
+  replay of 100,000 frames (the yaml's 10^6 would preallocate GBs).
+
+Both: the frames per seed, no evaluation, logging or checkpoints of BenchMARL's own. The
 action mask is on (the integration's default), so these learners never die.
 
 A training episode's return is counted as for every other learner
@@ -19,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from benchmarl.algorithms import MappoConfig, QmixConfig
+from benchmarl.algorithms import IppoConfig, MappoConfig, QmixConfig
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.experiment.callback import Callback
 from benchmarl.models import MlpConfig
@@ -30,23 +37,35 @@ from baselines.agents.rollout import TeamEpisodeCounter
 from baselines.learning.masks import core_allowed_moves
 from ffire_marl.config import FireConfig
 from ffire_marl.integrations.benchmarl import GROUP, ForestFireTask
+from ffire_marl.integrations.benchmarl_cpu import cpu_experiment_config
 
-ALGORITHMS = {"mappo": MappoConfig, "qmix": QmixConfig}
+ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig, "qmix": QmixConfig}
+ROUTES = ("batched", "pettingzoo")
 FRAMES_PER_BATCH = 2000
 QMIX_OPTIMIZER_STEPS = 100
 MEMORY_SIZE = 100_000
 
 
-def experiment_config(frames: int, folder) -> ExperimentConfig:
+def pettingzoo_config() -> ExperimentConfig:
+    """The first edition's config: the yaml's, resized for its CPU budget."""
     cfg = ExperimentConfig.get_from_yaml()
-    cfg.max_n_frames, cfg.max_n_iters = int(frames), None
     cfg.on_policy_collected_frames_per_batch = FRAMES_PER_BATCH
     cfg.off_policy_collected_frames_per_batch = FRAMES_PER_BATCH
     cfg.off_policy_n_optimizer_steps = QMIX_OPTIMIZER_STEPS
     cfg.off_policy_memory_size = MEMORY_SIZE
+    cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
+    return cfg
+
+
+def experiment_config(frames: int, folder, route: str = "pettingzoo") -> ExperimentConfig:
+    """The route's config (module docstring) for ``frames`` frames, writing only into
+    ``folder``."""
+    if route not in ROUTES:
+        raise ValueError(f"unknown BenchMARL route {route!r}; choose from {ROUTES}")
+    cfg = cpu_experiment_config() if route == "batched" else pettingzoo_config()
+    cfg.max_n_frames, cfg.max_n_iters = int(frames), None
     cfg.loggers, cfg.render, cfg.evaluation, cfg.create_json = [], False, False, False
     cfg.checkpoint_interval, cfg.checkpoint_at_end = 0, False
-    cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
     Path(folder).mkdir(parents=True, exist_ok=True)  # BenchMARL writes into it, never makes it
     cfg.save_folder = str(folder)
     return cfg
@@ -94,25 +113,26 @@ class GreedyBenchmarlPolicy:
         return out[GROUP, "action"].numpy().astype(np.int64)
 
 
-def task_config(fire: FireConfig) -> dict:
-    """The shipped task's config for the rules ``fire`` (its fields, flat layout, masked),
-    on the PettingZoo route the first edition's rows were trained on (the batched env,
-    the task's default now, starts its episodes one reset earlier)."""
-    return dict(fire.to_dict(), observation_layout="flat", action_mask=True,
-                backend="pettingzoo")
+def task_config(fire: FireConfig, route: str = "pettingzoo") -> dict:
+    """The shipped task's config for the rules ``fire`` (its fields, flat layout, masked)
+    on ``route`` (the PettingZoo route starts its episodes one reset later than the
+    batched env: the two play different fires for one seed)."""
+    return dict(fire.to_dict(), observation_layout="flat", action_mask=True, backend=route)
 
 
-def train_seed(fire: FireConfig, algorithm: str, seed: int, frames: int, folder):
+def train_seed(fire: FireConfig, algorithm: str, seed: int, frames: int, folder,
+               route: str = "pettingzoo"):
     """Train one seed; returns (its training episodes as rows, its greedy policy)."""
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown BenchMARL algorithm {algorithm!r}; choose from {tuple(ALGORITHMS)}")
+    config = experiment_config(frames, folder, route)
     torch.set_num_threads(1)
-    task = ForestFireTask.FOREST_FIRE.get_task(config=task_config(fire))
+    task = ForestFireTask.FOREST_FIRE.get_task(config=task_config(fire, route))
     recorder = EpisodeRecorder()
     experiment = Experiment(task=task, algorithm_config=ALGORITHMS[algorithm].get_from_yaml(),
                             model_config=MlpConfig.get_from_yaml(),
                             critic_model_config=MlpConfig.get_from_yaml(), seed=int(seed),
-                            config=experiment_config(frames, folder), callbacks=[recorder])
+                            config=config, callbacks=[recorder])
     experiment.run()
     if not recorder.rows:
         raise RuntimeError(f"{algorithm} seed {seed}: no training episode ended in {frames} "

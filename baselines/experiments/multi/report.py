@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from baselines.experiments.multi.benchmark import BENCHMARK_FILE, GIF, RESULT_KIND
-from baselines.experiments.multi.cells import BENCHMARK_SCENARIOS, LEARNERS, Protocol, cells
+from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, LEARNERS, Protocol, cells,
+                                               edition)
 from baselines.experiments.multi.figures import learning_curves, return_vs_k
 from baselines.experiments.multi.results import read_cell_result
 from baselines.experiments.statistics import seed_stats, welch_difference
@@ -142,13 +143,22 @@ def beats_team(results: list[dict]) -> list[str]:
     return lines
 
 
-def _best_learned(results: list[dict], scenario: str) -> dict | None:
-    """The learned cell of ``scenario`` closest to (or furthest above) the team heuristic
-    of its (N, k), by greedy return."""
+GIF_BULLDOZERS = {"wildland-wind": (1, 4)}
+"""The k at which a scenario's GIFs also show the best learned team of the cell (the
+wind's fire is where k matters), beside each scenario's best learned cell overall."""
+
+
+def _best_learned(results: list[dict], scenario: str, k: int | None = None) -> dict | None:
+    """The learned cell of ``scenario`` (at ``k`` bulldozers, on the smallest N with a
+    learner, if given) closest to (or furthest above) the team heuristic of its (N, k),
+    by greedy return."""
     team = {(r["grid_size"], r["n_bulldozers"]): mean_of_known(r["eval_return"]) for r in results
             if r["scenario"] == scenario and r["learner"] == "team"}
     learned = [r for r in results if r["scenario"] == scenario and r["learner_kind"] != "heuristic"
                and (r["grid_size"], r["n_bulldozers"]) in team]
+    if k is not None:
+        learned = [r for r in learned if r["n_bulldozers"] == k
+                   and r["grid_size"] == _headline_n(results, scenario)]
     if not learned:
         return None
     return max(learned, key=lambda r: mean_of_known(r["eval_return"]) - team[(r["grid_size"], r["n_bulldozers"])])
@@ -156,32 +166,45 @@ def _best_learned(results: list[dict], scenario: str) -> dict | None:
 
 def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: Path) -> list[str]:
     """Per scenario, the best learned team's GIF beside the team heuristic's, on the same
-    fire. A GIF comes from the run folder (``settings/<cell>/best.gif``) or, when the
-    report is rebuilt from a results folder, from its ``gifs/``."""
-    lines = []
+    fire; for the scenarios of :data:`GIF_BULLDOZERS` also the best at each of their k. A
+    GIF comes from the run folder (``settings/<cell>/best.gif``) or, when the report is
+    rebuilt from a results folder, from its ``gifs/``."""
+    lines, done = [], set()
     for scenario in BENCHMARK_SCENARIOS:
-        best = _best_learned(results, scenario)
-        if best is None:
-            continue
-        team = f"{scenario}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
-        shown = []
-        for name in (best["name"], team):
-            src = next((p for p in (root / WORK_DIR / name / GIF, folder / GIF_DIR / f"{name}.gif")
-                        if p.exists()), None)
-            if src is None:
+        picks = [_best_learned(results, scenario)]
+        picks += [_best_learned(results, scenario, k) for k in GIF_BULLDOZERS.get(scenario, ())]
+        for best in picks:
+            if best is None or best["name"] in done:
                 continue
-            (copy_to / GIF_DIR).mkdir(parents=True, exist_ok=True)
-            if src.resolve() != (copy_to / GIF_DIR / f"{name}.gif").resolve():
-                shutil.copyfile(src, copy_to / GIF_DIR / f"{name}.gif")
-            figures.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, figures / f"{name}.gif")
-            shown.append(f"![{name}](figures/multi/{name}.gif)")
-        label = LEARNERS[best["learner"]].label
-        lines += [f"**{scenario}**: {label}, {best['grid_size']}×{best['grid_size']}, "
-                  f"k = {best['n_bulldozers']} (left), and the team heuristic (right), on the "
-                  f"first greedy fire of seed 0; each shows its cell's best seed.", "",
-                  " ".join(shown), ""]
+            done.add(best["name"])
+            lines += _gif_pair(best, root, folder, copy_to, figures)
     return lines
+
+
+def _gif_pair(best: dict, root: Path, folder: Path, copy_to: Path, figures: Path) -> list[str]:
+    team = f"{best['scenario']}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
+    shown = []
+    for name in (best["name"], team):
+        src = next((p for p in (root / WORK_DIR / name / GIF, folder / GIF_DIR / f"{name}.gif")
+                    if p.exists()), None)
+        if src is None:
+            continue
+        (copy_to / GIF_DIR).mkdir(parents=True, exist_ok=True)
+        if src.resolve() != (copy_to / GIF_DIR / f"{name}.gif").resolve():
+            shutil.copyfile(src, copy_to / GIF_DIR / f"{name}.gif")
+        figures.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, figures / f"{name}.gif")
+        shown.append(f"![{name}](figures/multi/{name}.gif)")
+    if not shown:
+        return []
+    label = LEARNERS[best["learner"]].label
+    where = (f"**{best['scenario']}**: {label}, {best['grid_size']}×{best['grid_size']}, "
+             f"k = {best['n_bulldozers']}")
+    said = (f"{where} (left), and the team heuristic (right), on the first greedy fire of "
+            f"seed 0" if len(shown) == 2 else
+            f"{where}, on the first greedy fire of seed 0 (the other GIF was not kept)")
+    return [f"{said}; each shows its cell's best seed.", "",
+            " ".join(shown), ""]
 
 
 def cost(results: list[dict], spec: dict | None, expected: int) -> list[str]:
@@ -222,6 +245,22 @@ def cost_by_learner(results: list[dict]) -> list[str]:
                         "a value learner starts from are not counted."]
 
 
+def cut_cells(results: list[dict], spec: dict | None) -> list[str]:
+    """Per learner of ``results``, the cells of its N and k that its edition's budget cut
+    (a benchmark file without an edition is of the first, which predates the field)."""
+    ed = edition(spec.get("edition", 1) if spec else 1)
+    ran = {r["learner"] for r in results}
+    lines = []
+    for name in LEARNERS:
+        cut = [f"{s} {n}×{n} k = {k}" for ln, s, n, k in ed.cut if ln == name and name in ran]
+        if cut:
+            lines.append(f"* {LEARNERS[name].label}: " + ", ".join(cut))
+    if not lines:
+        return []
+    return [f"Cells of the learners' N and k that the edition's budget cut (edition "
+            f"{ed.number}; why: the guide's \"Budget\"):", "", *lines, ""]
+
+
 def write_multi_report(root: Path, docs: Path) -> Path:
     """Write ``docs/multi_bulldozer.md`` and its figures from the results in ``root``; the
     compact results (and the GIFs shown) are copied to ``docs/results/multi``."""
@@ -249,7 +288,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     lines += ["## The best learned team beside the team heuristic", "",
               *gifs(results, root, folder, copy_to, figures),
               "## Cost", "", *cost(results, spec, len(spec["cells"]) if spec else len(cells())),
-              "", *cost_by_learner(results)]
+              "", *cost_by_learner(results), "", *cut_cells(results, spec)]
     out = docs / REPORT
     out.write_text("\n".join(lines) + "\n")
     return out
