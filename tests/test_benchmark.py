@@ -363,3 +363,21 @@ def test_the_report_names_each_learners_cut_cells_by_its_edition():
     assert cut_cells(results, None) == []  # no edition: the first, where SB3 is no row
     with pytest.raises(ValueError, match="unknown benchmark edition 7"):
         cut_cells(results, {"edition": 7})
+
+
+def test_a_later_editions_page_links_the_first_editions(tiny_benchmark, tmp_path):
+    root, _, _ = tiny_benchmark
+    assert json.loads((root / "benchmark.json").read_text())["edition"] == 2
+    docs = tmp_path / "docs"
+    (docs / "results" / "multi_v1").mkdir(parents=True)
+    (docs / "baselines.md").write_text("# the guide\n")
+    text = write_multi_report(root, docs).read_text()
+    assert "This is edition 2." in text and "](results/multi_v1/multi_bulldozer.md)" in text
+    # the first edition's own page has no such line
+    assert "This is edition" not in (DOCS / "results" / "multi_v1" / REPORT).read_text()
+
+
+def test_a_benchmark_folder_holds_one_edition(tiny_benchmark):
+    root, todo, _ = tiny_benchmark
+    with pytest.raises(ValueError, match="edition"):
+        benchmark(root, todo, TINY, progress=False, edition_number=1)

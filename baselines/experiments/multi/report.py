@@ -271,7 +271,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     spec = json.loads(spec_path.read_text()) if spec_path else None
     copy_results([r["name"] for r in results], folder, spec_path, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
-    lines = _header(protocol, docs, copy_to) + ["## Headline", "",
+    lines = _header(protocol, docs, copy_to) + _first_edition(spec, docs) + ["## Headline", "",
                                  *[x for sc in BENCHMARK_SCENARIOS
                                    for x in headline(results, sc, _headline_n(results, sc))],
                                  "## Results", "", *tables(results),
@@ -307,6 +307,22 @@ def _budget(p: Protocol) -> str:
     return (f"Value learners train {p.episodes} episodes per seed after {p.demos} "
             f"team-heuristic demonstration episodes; BenchMARL and SB3 learners collect "
             f"{p.frames:,} env steps per seed.")
+
+
+FIRST_EDITION_PAGE = Path("results") / "multi_v1" / REPORT  # below the top docs folder
+
+
+def _first_edition(spec: dict | None, docs: Path) -> list[str]:
+    """A later edition's link to the first edition's page, so the protocol's difference
+    shows cell by cell."""
+    top = _guide_folder(docs)
+    if not spec or spec.get("edition", 1) == 1 or top is None:
+        return []
+    link = Path(os.path.relpath(top / FIRST_EDITION_PAGE, docs)).as_posix()
+    first = edition(1).protocol
+    return [f"This is edition {spec['edition']}. The first edition, whose value learners "
+            f"trained {first.episodes} episodes and its BenchMARL learners {first.frames:,} "
+            f"frames per seed: [its page]({link}).", ""]
 
 
 def _header(p: Protocol, docs: Path, copy_to: Path) -> list[str]:
