@@ -381,3 +381,12 @@ def test_a_benchmark_folder_holds_one_edition(tiny_benchmark):
     root, todo, _ = tiny_benchmark
     with pytest.raises(ValueError, match="edition"):
         benchmark(root, todo, TINY, progress=False, edition_number=1)
+
+
+def test_every_learner_of_a_page_has_its_own_colour():
+    from baselines.experiments.multi.figures import _palette
+
+    results = [dict(learner=name) for name in reversed(LEARNERS)]  # every learner there is
+    colours = _palette(results)
+    assert list(colours) == list(LEARNERS) and len(set(colours.values())) == len(LEARNERS)
+    assert _palette(results[:1]) == {results[0]["learner"]: colours[list(LEARNERS)[0]]}

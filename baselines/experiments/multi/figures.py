@@ -12,9 +12,14 @@ from baselines.experiments.plotting import pyplot
 from baselines.experiments.statistics import seed_stats
 
 
-def _color(name: str) -> str:
-    """The same colour for a learner in every panel and figure."""
-    return f"C{list(LEARNERS).index(name) % 10}"
+def _palette(results: list[dict]) -> dict[str, tuple]:
+    """A colour per learner of ``results``, the same in every panel and figure of a page,
+    none shared while there are at most 20 (matplotlib's tab10, then tab20's light ones)."""
+    from matplotlib import colormaps
+
+    names = [n for n in LEARNERS if any(r["learner"] == n for r in results)]
+    colors = list(colormaps["tab10"].colors) + list(colormaps["tab20"].colors[1::2])
+    return {n: colors[i % len(colors)] for i, n in enumerate(names)}
 
 
 def _save(fig, path: Path, plt) -> None:
@@ -28,6 +33,7 @@ def return_vs_k(results: list[dict], scenario: str, path: Path) -> None:
     """One panel per N: each learner's mean return (95 % CI over seeds) against k."""
     plt = pyplot()
     rs = [r for r in results if r["scenario"] == scenario]
+    color = _palette(results)
     sizes = sorted({r["grid_size"] for r in rs})
     fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4), squeeze=False)
     for ax, n in zip(axes[0], sizes):
@@ -42,7 +48,7 @@ def return_vs_k(results: list[dict], scenario: str, path: Path) -> None:
             ks = [r["n_bulldozers"] for r in cells]
             style = "--" if learner.kind == "heuristic" else "-"
             ax.errorbar(ks, mu, yerr=half, ls=style, marker="o", capsize=3, label=learner.label,
-                        color=_color(name))
+                        color=color[name])
         ax.set_title(f"{scenario}, {n}×{n}")
         ax.set_xlabel("bulldozers k")
         ax.set_xticks(sorted({r["n_bulldozers"] for r in rs}))
@@ -76,6 +82,7 @@ def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
     band), the team heuristic's mean as a dashed line."""
     plt = pyplot()
     rs = [r for r in results if r["scenario"] == scenario]
+    color = _palette(results)
     panels = sorted({(r["grid_size"], r["n_bulldozers"]) for r in rs
                      if r["learner_kind"] != "heuristic"})
     if not panels:
@@ -88,8 +95,8 @@ def learning_curves(results: list[dict], scenario: str, path: Path) -> None:
             if (r["grid_size"], r["n_bulldozers"]) != (n, k) or r["learner_kind"] == "heuristic":
                 continue
             x, y, low, high = curve_band(r["curve_steps"], r["curve_return"])
-            ax.plot(x, y, lw=1.2, label=LEARNERS[r["learner"]].label, color=_color(r["learner"]))
-            ax.fill_between(x, low, high, color=_color(r["learner"]), alpha=0.15, lw=0)
+            ax.plot(x, y, lw=1.2, label=LEARNERS[r["learner"]].label, color=color[r["learner"]])
+            ax.fill_between(x, low, high, color=color[r["learner"]], alpha=0.15, lw=0)
         team = [r for r in rs if (r["grid_size"], r["n_bulldozers"], r["learner"]) == (n, k, "team")]
         if team:
             ax.axhline(np.mean(team[0]["final_mean"]), color="k", ls="--", lw=1, label="team heuristic")
