@@ -192,6 +192,17 @@ def test_report_has_a_table_per_scenario_and_size_the_figures_and_gifs(tiny_benc
     assert text_again == text
 
 
+def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
+    """The current edition's page (docs/multi_bulldozer.md), from docs/results/multi."""
+    out = write_multi_report(DOCS / "results" / "multi", tmp_path)
+    assert out.read_text() == (DOCS / REPORT).read_text()
+    shown = [line for line in out.read_text().splitlines() if "](figures/multi/" in line]
+    assert shown
+    for line in shown:
+        for part in line.split("](")[1:]:
+            assert (tmp_path / part.split(")")[0]).exists()
+
+
 @pytest.mark.parametrize("page", ["multi_v1", "modern_learners"])
 def test_a_committed_page_regenerates_from_its_committed_results_and_says_how(page, tmp_path):
     """The first edition's page and the modern learners' (issue 31) live below docs/:
@@ -218,10 +229,10 @@ def test_the_readme_links_the_report_and_copies_none_of_its_rows():
     """Pasted tables drifted from the page: the README links it instead (tests/test_docs.py
     checks its links and that it types no figure by hand)."""
     readme = (DOCS.parent / "README.md").read_text()
-    for page in (DOCS / "results" / "multi_v1" / REPORT,):
+    for page in (DOCS / REPORT, DOCS / "results" / "multi_v1" / REPORT):
         headline = page.read_text().split("## Headline\n", 1)[1].split("\n## ", 1)[0].strip()
         rows = [row for row in headline.splitlines() if row.startswith("| team heuristic |")]
-        assert len(rows) == 2 and not any(row in readme for row in rows)
+        assert rows and not any(row in readme for row in rows)
         assert f"({page.relative_to(DOCS.parent).as_posix()})" in readme
 
 

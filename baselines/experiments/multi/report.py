@@ -315,10 +315,11 @@ FIRST_EDITION_PAGE = Path("results") / "multi_v1" / REPORT  # below the top docs
 def _first_edition(spec: dict | None, docs: Path) -> list[str]:
     """A later edition's link to the first edition's page, so the protocol's difference
     shows cell by cell."""
-    top = _guide_folder(docs)
-    if not spec or spec.get("edition", 1) == 1 or top is None:
+    if not spec or spec.get("edition", 1) == 1:
         return []
-    link = Path(os.path.relpath(top / FIRST_EDITION_PAGE, docs)).as_posix()
+    top = _guide_folder(docs)  # none: the page reads as if written to the top docs folder
+    link = Path(FIRST_EDITION_PAGE if top is None
+                else os.path.relpath(top / FIRST_EDITION_PAGE, docs)).as_posix()
     first = edition(1).protocol
     return [f"This is edition {spec['edition']}. The first edition, whose value learners "
             f"trained {first.episodes} episodes and its BenchMARL learners {first.frames:,} "
