@@ -157,8 +157,8 @@ def _best_learned(results: list[dict], scenario: str, k: int | None = None) -> d
     learned = [r for r in results if r["scenario"] == scenario and r["learner_kind"] != "heuristic"
                and (r["grid_size"], r["n_bulldozers"]) in team]
     if k is not None:
-        learned = [r for r in learned if r["n_bulldozers"] == k
-                   and r["grid_size"] == _headline_n(results, scenario)]
+        n = _headline_n(results, scenario)
+        learned = [r for r in learned if (r["grid_size"], r["n_bulldozers"]) == (n, k)]
     if not learned:
         return None
     return max(learned, key=lambda r: mean_of_known(r["eval_return"]) - team[(r["grid_size"], r["n_bulldozers"])])
@@ -250,21 +250,30 @@ GUIDE_SECTION = "#the-multi-bulldozer-benchmark-ffire-benchmark-baselinesexperim
 
 def guide_link(docs: Path) -> str:
     """The benchmark's section of the guide (``baselines.md``), from a page in ``docs``."""
+    return _from_top(docs, Path("baselines.md")) + GUIDE_SECTION
+
+
+def _from_top(docs: Path, path: Path) -> str:
+    """The link from a page in ``docs`` to ``path`` below the top docs folder (the one
+    with the guide; none: the page reads as if written to the top docs folder)."""
     top = _guide_folder(docs)
-    guide = "baselines.md" if top is None else Path(os.path.relpath(top / "baselines.md", docs)).as_posix()
-    return guide + GUIDE_SECTION
+    return (path if top is None else Path(os.path.relpath(top / path, docs))).as_posix()
+
+
+def _spec_edition(spec: dict | None) -> int:
+    """A benchmark file's edition (one without the field is of the first, which predates it)."""
+    return spec.get("edition", 1) if spec else 1
 
 
 def cut_cells(results: list[dict], spec: dict | None,
               guide: str = "baselines.md" + GUIDE_SECTION) -> list[str]:
     """Per learner of ``results``, the cells of its N and k that its edition's budget cut
-    (a benchmark file without an edition is of the first, which predates the field);
-    ``guide``: the link to the guide's section that says why."""
-    ed = edition(spec.get("edition", 1) if spec else 1)
+    (:func:`_spec_edition`); ``guide``: the link to the guide's section that says why."""
+    ed = edition(_spec_edition(spec))
     ran = {r["learner"] for r in results}
     lines = []
-    for name in LEARNERS:
-        cut = [f"{s} {n}×{n} k = {k}" for ln, s, n, k in ed.cut if ln == name and name in ran]
+    for name in (n for n in LEARNERS if n in ran):
+        cut = [f"{s} {n}×{n} k = {k}" for ln, s, n, k in ed.cut if ln == name]
         if cut:
             lines.append(f"* {LEARNERS[name].label}: " + ", ".join(cut))
     if not lines:
@@ -327,15 +336,13 @@ FIRST_EDITION_PAGE = Path("results") / "multi_v1" / REPORT  # below the top docs
 def _first_edition(spec: dict | None, docs: Path) -> list[str]:
     """A later edition's link to the first edition's page, so the protocol's difference
     shows cell by cell."""
-    if not spec or spec.get("edition", 1) == 1:
+    number = _spec_edition(spec)
+    if number == 1:
         return []
-    top = _guide_folder(docs)  # none: the page reads as if written to the top docs folder
-    link = Path(FIRST_EDITION_PAGE if top is None
-                else os.path.relpath(top / FIRST_EDITION_PAGE, docs)).as_posix()
     first = edition(1).protocol
-    return [f"This is edition {spec['edition']}. The first edition, whose value learners "
+    return [f"This is edition {number}. The first edition, whose value learners "
             f"trained {first.episodes} episodes and its BenchMARL learners {first.frames:,} "
-            f"frames per seed: [its page]({link}).", ""]
+            f"frames per seed: [its page]({_from_top(docs, FIRST_EDITION_PAGE)}).", ""]
 
 
 def _header(p: Protocol, docs: Path, copy_to: Path) -> list[str]:
