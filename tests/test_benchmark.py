@@ -297,19 +297,27 @@ def test_the_cost_line_by_hand():
 
 
 def test_the_verdict_against_the_team_heuristic_by_hand():
-    def cell(learner, kind, returns):
+    def cell(learner, kind, greedy, training=None):
         return dict(scenario="paper", grid_size=14, n_bulldozers=2, learner=learner,
-                    learner_kind=kind, final_mean=returns)
+                    learner_kind=kind, eval_return=greedy,
+                    final_mean=greedy if training is None else training)
     team = cell("team", "heuristic", [10.0, 11.0, 12.0])
-    # mdq (mean 20) beats ds (mean 5); 20 - 11 = 9 with a Welch interval above zero
-    out = beats_team([team, cell("mdq", "value", [19.0, 20.0, 21.0]),
-                      cell("ds", "value", [4.0, 5.0, 6.0])])
+    # mdq (greedy mean 20) is the best learner though ds trains higher: 20 - 11 = 9 on the
+    # test fires, above zero; its training return ties (11 - 11 = 0)
+    out = beats_team([team, cell("mdq", "value", [19.0, 20.0, 21.0], [10.0, 11.0, 12.0]),
+                      cell("ds", "value", [4.0, 5.0, 6.0], [30.0, 31.0, 32.0])])
     assert out[-1].startswith(f"| paper, 14×14, k = 2 | {LEARNERS['mdq'].label} | 20 [18, 22] "
                               "| 11 [9, 13] | 9 [")
-    assert out[-1].endswith("| beats |") and not out[0].startswith("**No learner")
-    assert beats_team([team, cell("ds", "value", [1.0, 11.0, 22.0])])[-1].endswith("| ties |")
+    assert out[-1].endswith("| beats | 0 [-2, 2] | ties |")
+    assert not out[0].startswith("**No learner")
+    assert "| ties | 10 [" in beats_team([team, cell("ds", "value", [1.0, 11.0, 22.0],
+                                                     [20.0, 21.0, 22.0])])[-1]
     lost = beats_team([team, cell("ds", "value", [4.0, 5.0, 6.0])])
-    assert lost[-1].endswith("| loses |") and lost[0].startswith("**No learner beats")
+    assert lost[-1].endswith("| loses | -6 [-8, -4] | loses |")
+    assert lost[0].startswith("**No learner beats the team heuristic on the test fires")
+    # a seed without a greedy evaluation is left out of its side, not counted as zero
+    gap = beats_team([team, cell("ds", "value", [4.0, None, 6.0, 5.0])])[-1]
+    assert "| 5 [" in gap and "| -6 [" in gap
     assert beats_team([team]) == ["No cell with a learner has run yet."]
 
 

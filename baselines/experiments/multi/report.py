@@ -114,32 +114,48 @@ def verdict(diff: dict) -> str:
     return "beats" if diff["ci_low"] > 0 else "loses" if diff["ci_high"] < 0 else "ties"
 
 
+def format_margin(d: dict) -> str:
+    return f"{d['diff']:.0f}" + ("" if math.isnan(d["ci_low"])
+                                 else f" [{d['ci_low']:.0f}, {d['ci_high']:.0f}]")
+
+
+def _known(values) -> list[float]:
+    return [x for x in values if x is not None]
+
+
 def beats_team(results: list[dict]) -> list[str]:
-    """Per (scenario, N, k) with a learner: the best learner (highest mean return), its
-    margin over the team heuristic with the 95 % Welch interval, and the verdict."""
+    """Per (scenario, N, k) with a learner: the best learner by greedy return on the test
+    fires (the fires the team heuristic's return is measured on), its margin over the
+    team heuristic there with the 95 % Welch interval and the verdict; beside them the
+    margin of its training return, which carries exploration and the training fires."""
     rows, any_beats = [], False
     by = {(r["scenario"], r["grid_size"], r["n_bulldozers"], r["learner"]): r for r in results}
     for (s, n, k, name), team in sorted(by.items()):
         if name != "team":
             continue
         learned = [r for (s2, n2, k2, _), r in by.items() if (s2, n2, k2) == (s, n, k)
-                   and r["learner_kind"] != "heuristic"]
+                   and r["learner_kind"] != "heuristic" and _known(r["eval_return"])]
         if not learned:
             continue
-        best = max(learned, key=lambda r: np.mean(r["final_mean"]))
-        d = welch_difference(best["final_mean"], team["final_mean"])
-        any_beats |= verdict(d) == "beats"
-        margin = f"{d['diff']:.0f}" + ("" if math.isnan(d["ci_low"])
-                                       else f" [{d['ci_low']:.0f}, {d['ci_high']:.0f}]")
+        best = max(learned, key=lambda r: mean_of_known(r["eval_return"]))
+        test = welch_difference(_known(best["eval_return"]), _known(team["eval_return"]))
+        train = welch_difference(best["final_mean"], team["final_mean"])
+        any_beats |= verdict(test) == "beats"
         rows.append(f"| {s}, {n}×{n}, k = {k} | {LEARNERS[best['learner']].label} "
-                    f"| {format_ci(best['final_mean'])} | {format_ci(team['final_mean'])} "
-                    f"| {margin} | {verdict(d)} |")
+                    f"| {format_ci(_known(best['eval_return']))} "
+                    f"| {format_ci(_known(team['eval_return']))} "
+                    f"| {format_margin(test)} | {verdict(test)} "
+                    f"| {format_margin(train)} | {verdict(train)} |")
     if not rows:
         return ["No cell with a learner has run yet."]
-    lines = ["| cell | best learner | its return [95 % CI] | team heuristic | margin [95 % CI] "
-             "| verdict |", "|---|---|---|---|---|---|", *rows]
+    lines = ["Each seed's final policy, greedy, on the cell's 200 test fires (the team "
+             "heuristic's are the same fires); the margin of the training returns beside it.", "",
+             "| cell | best learner | its greedy return [95 % CI] | team heuristic "
+             "| margin [95 % CI] | verdict | training-return margin [95 % CI] | on training returns |",
+             "|---|---|---|---|---|---|---|---|", *rows]
     if not any_beats:
-        lines = ["**No learner beats the team heuristic in any cell that has run.**", "", *lines]
+        lines = ["**No learner beats the team heuristic on the test fires in any cell that has run.**",
+                 "", *lines]
     return lines
 
 
