@@ -6,8 +6,9 @@ Per scenario and grid size, a table of learners x k: the return (each seed's mea
 the last 20 % of its training episodes; a heuristic's over its episodes) with its 95 %
 Student-t interval over seeds (:func:`baselines.experiments.statistics.seed_stats`), then
 the outcomes of the final policies' greedy episodes. Then per cell the best learner's
-margin over the team heuristic with its verdict (:func:`verdict`), the figures, the GIF
-of the best learned team beside the team heuristic's on the same fire, and the cost.
+margin over the team heuristic on the test fires with its verdict, the edition's goals
+(both from :mod:`baselines.experiments.multi.verdicts`), the figures, the GIF of the
+best learned team beside the team heuristic's on the same fire, and the cost.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, LEARNERS, Pr
                                                edition)
 from baselines.experiments.multi.figures import learning_curves, return_vs_k
 from baselines.experiments.multi.results import read_cell_result
-from baselines.experiments.statistics import seed_stats, welch_difference
+from baselines.experiments.multi.verdicts import Goal, best_against, goals, known, verdict
+from baselines.experiments.statistics import seed_stats
 from baselines.experiments.suite import WORK_DIR, copy_results, json_files, results_folder
 from baselines.runs.jobs import wall_times
 
@@ -52,7 +54,7 @@ def format_number(x, fmt="{:.1f}") -> str:
 
 
 def mean_of_known(values) -> float:
-    v = [x for x in values if x is not None]
+    v = known(values)
     return float(np.mean(v)) if v else math.nan
 
 
@@ -105,58 +107,82 @@ def _headline_n(results: list[dict], scenario: str) -> int | None:
     return min(sizes) if sizes else None
 
 
-def verdict(diff: dict) -> str:
-    """A learner against the team heuristic from :func:`welch_difference`: it beats it
-    when the 95 % interval of the difference lies above zero, loses when below, ties
-    otherwise (docs/baselines.md, the benchmark's protocol)."""
-    if math.isnan(diff["ci_low"]):
-        return "–"
-    return "beats" if diff["ci_low"] > 0 else "loses" if diff["ci_high"] < 0 else "ties"
-
-
 def format_margin(d: dict) -> str:
     return f"{d['diff']:.0f}" + ("" if math.isnan(d["ci_low"])
                                  else f" [{d['ci_low']:.0f}, {d['ci_high']:.0f}]")
 
 
-def _known(values) -> list[float]:
-    return [x for x in values if x is not None]
+def _cell_name(r: dict) -> str:
+    return f"{r['scenario']}, {r['grid_size']}×{r['grid_size']}, k = {r['n_bulldozers']}"
 
 
 def beats_team(results: list[dict]) -> list[str]:
-    """Per (scenario, N, k) with a learner: the best learner by greedy return on the test
-    fires (the fires the team heuristic's return is measured on), its margin over the
-    team heuristic there with the 95 % Welch interval and the verdict; beside them the
-    margin of its training return, which carries exploration and the training fires."""
-    rows, any_beats = [], False
-    by = {(r["scenario"], r["grid_size"], r["n_bulldozers"], r["learner"]): r for r in results}
-    for (s, n, k, name), team in sorted(by.items()):
-        if name != "team":
-            continue
-        learned = [r for (s2, n2, k2, _), r in by.items() if (s2, n2, k2) == (s, n, k)
-                   and r["learner_kind"] != "heuristic" and _known(r["eval_return"])]
-        if not learned:
-            continue
-        best = max(learned, key=lambda r: mean_of_known(r["eval_return"]))
-        test = welch_difference(_known(best["eval_return"]), _known(team["eval_return"]))
-        train = welch_difference(best["final_mean"], team["final_mean"])
-        any_beats |= verdict(test) == "beats"
-        rows.append(f"| {s}, {n}×{n}, k = {k} | {LEARNERS[best['learner']].label} "
-                    f"| {format_ci(_known(best['eval_return']))} "
-                    f"| {format_ci(_known(team['eval_return']))} "
-                    f"| {format_margin(test)} | {verdict(test)} "
-                    f"| {format_margin(train)} | {verdict(train)} |")
-    if not rows:
+    """Per cell with a learner: its best learner against the team heuristic on the test
+    fires, the margin with its 95 % Welch interval and the verdict, and beside them the
+    margin of the training returns (:func:`~baselines.experiments.multi.verdicts.best_against`)."""
+    comparisons = best_against(results)
+    if not comparisons:
         return ["No cell with a learner has run yet."]
+    rows = [f"| {_cell_name(c.learned)} | {LEARNERS[c.learned['learner']].label} "
+            f"| {format_ci(known(c.learned['eval_return']))} "
+            f"| {format_ci(known(c.reference['eval_return']))} "
+            f"| {format_margin(c.test)} | {c.verdict} "
+            f"| {format_margin(c.train)} | {verdict(c.train)} |" for c in comparisons]
     lines = ["Each seed's final policy, greedy, on the cell's 200 test fires (the team "
              "heuristic's are the same fires); the margin of the training returns beside it.", "",
              "| cell | best learner | its greedy return [95 % CI] | team heuristic "
              "| margin [95 % CI] | verdict | training-return margin [95 % CI] | on training returns |",
              "|---|---|---|---|---|---|---|---|", *rows]
-    if not any_beats:
+    if not any(c.verdict == "beats" for c in comparisons):
         lines = ["**No learner beats the team heuristic on the test fires in any cell that has run.**",
                  "", *lines]
     return lines
+
+
+def goal_lines(results: list[dict], complete: bool, guide: str) -> list[str]:
+    """The benchmark's goals (:func:`~baselines.experiments.multi.verdicts.goals`), each
+    with whether the cells that ran meet it (``complete``: every cell of the edition has
+    run, so a goal not met is missed) and what it was read from."""
+    first, second, third = goals(results)
+    rows = []
+    for goal, evidence in ((first, _beaten(first)), (second, _not_beating(second)),
+                           (third, _largest_gap(third))):
+        if goal.met is None:
+            status = "not yet run"
+        elif complete:
+            status = "met" if goal.met else "**missed**"
+        else:  # "at least one" holds for good once met; "every" only so far
+            status = ("met" if goal is first else "met so far") if goal.met else "not met so far"
+        rows.append(f"| {goal.text} | {status} | {evidence} |")
+    return [f"The goals set for the second edition ([the guide]({guide}), \"Goals\"), on the "
+            "test fires, from the cells that have run.", "",
+            "| goal | | read from |", "|---|---|---|", *rows]
+
+
+def _beaten(goal: Goal) -> str:
+    if not goal.comparisons:
+        return "–"
+    top = max(goal.comparisons, key=lambda c: c.test["diff"])
+    return (f"{sum(c.verdict == 'beats' for c in goal.comparisons)} of {len(goal.comparisons)} "
+            f"cells beaten; the best margin {format_margin(top.test)} "
+            f"({LEARNERS[top.learned['learner']].label}, {_cell_name(top.learned)})")
+
+
+def _not_beating(goal: Goal) -> str:
+    if not goal.comparisons:
+        return "–"
+    short = [c for c in goal.comparisons if c.verdict != "beats"]
+    out = f"{len(goal.comparisons) - len(short)} of {len(goal.comparisons)} learner cells beat them"
+    return out + "".join(f"; {LEARNERS[c.learned['learner']].label} on {c.learned['grid_size']}×"
+                         f"{c.learned['grid_size']} {c.verdict}, {format_margin(c.test)}" for c in short)
+
+
+def _largest_gap(goal: Goal) -> str:
+    if not goal.comparisons:
+        return "–"
+    worst = max(goal.comparisons, key=lambda c: c.gap)
+    return (f"the largest gap {worst.gap:.1%} ({LEARNERS[worst.learned['learner']].label}, "
+            f"{_cell_name(worst.learned)})")
 
 
 GIF_BULLDOZERS = {"wildland-wind": (1, 4)}
@@ -308,12 +334,15 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     spec = json.loads(spec_path.read_text()) if spec_path else None
     copy_results([r["name"] for r in results], folder, spec_path, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
+    expected = len(spec["cells"]) if spec else len(cells())
     lines = _header(protocol, docs, copy_to) + _first_edition(spec, docs) + ["## Headline", "",
                                  *[x for sc in BENCHMARK_SCENARIOS
                                    for x in headline(results, sc, _headline_n(results, sc))],
                                  "## Results", "", *tables(results),
                                  "## Does a learner beat the team heuristic?", "",
-                                 *beats_team(results), "", "## Figures", ""]
+                                 *beats_team(results), "", "## The benchmark's goals", "",
+                                 *goal_lines(results, len(results) >= expected, guide_link(docs)),
+                                 "", "## Figures", ""]
     for scenario in BENCHMARK_SCENARIOS:
         if not any(r["scenario"] == scenario for r in results):
             continue
@@ -324,7 +353,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
             lines += [f"![learning curves, {scenario}](figures/multi/curves_{scenario}.png)", ""]
     lines += ["## The best learned team beside the team heuristic", "",
               *gifs(results, root, folder, copy_to, figures),
-              "## Cost", "", *cost(results, spec, len(spec["cells"]) if spec else len(cells())),
+              "## Cost", "", *cost(results, spec, expected),
               "", *cost_by_learner(results), "", *cut_cells(results, spec, guide_link(docs))]
     out = docs / REPORT
     out.write_text("\n".join(lines) + "\n")
