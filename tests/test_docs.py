@@ -23,7 +23,7 @@ LINK = re.compile(r"!?\[(?P<text>[^\]]*)\]\((?P<target>[^)\s]+)(?:\s+\"[^\"]*\")
 HEADING = re.compile(r"^(#{1,6})[ \t]+(.*?)[ \t]*#*[ \t]*$", re.M)
 HTML_ANCHOR = re.compile(r"<a\s+(?:id|name)=\"([^\"]+)\"", re.I)
 COMMENT = re.compile(r"<!--.*?-->", re.S)
-BLOCK_MARKER = re.compile(r"<!-- (begin|end) generated: ([\w-]+) -->")
+BLOCK_MARKER = re.compile(r"<!-- (begin|end) generated: (.+?) -->")
 
 
 def _without_fences(text: str) -> str:

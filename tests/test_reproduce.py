@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import threading
@@ -14,8 +15,9 @@ import pytest
 from scipy import stats
 
 from baselines import cli
-from baselines.experiments.generated import read_block
+from baselines.experiments.generated import block_body, read_block
 from baselines.experiments.paper.authors import load as load_authors
+from baselines.experiments.paper.compare import comparison_lines
 from baselines.experiments.paper.grid import reproduce
 from baselines.experiments.paper.protocol import Setting, grid, grid_options, setting_config
 from baselines.experiments.paper.published import MEANS as PAPER_MEANS
@@ -23,7 +25,9 @@ from baselines.experiments.paper.report import NOTES, load_results, write_report
 from baselines.experiments.statistics import seed_stats, welch_difference
 from baselines.experiments.suite import RESULTS
 from baselines.experiments.summaries import summarize_episodes
+from baselines.learning.config import LearnerConfig
 from baselines.runs.jobs import LocalBackend
+from ffire_marl.config import FireConfig
 from waiting import descendants, holding, running, wait_for, wait_for_exit
 
 TINY = dict(seeds=2, episodes=12, last=5)
@@ -522,3 +526,46 @@ def test_the_report_holds_each_setting_against_the_authors_runs(tmp_path):
     assert f"Of the {len(run)} settings run here that they logged" in page
     assert "authors' runs" not in write_report(DOCS / "results" / "implementation",
                                                tmp_path / "plain").read_text()
+
+
+COMPARISON = re.compile(r"<!-- begin generated: (comparison: (\S+) vs (\S+)) -->")
+
+
+def test_the_committed_grid_comparisons_regenerate_from_the_committed_results(monkeypatch):
+    """Every 'comparison: A vs B' block of the docs is what `ffire report A --compare B
+    --page PAGE` writes from the committed results."""
+    monkeypatch.chdir(DOCS.parent)  # the block names its folders from the repository root
+    found = 0
+    for page in sorted(DOCS.rglob("*.md")):
+        for name, grid_dir, other_dir in COMPARISON.findall(page.read_text()):
+            lines = comparison_lines(load_results(Path(grid_dir)), load_results(Path(other_dir)))
+            assert read_block(page, name) == block_body(lines), (page, name)
+            found += 1
+    assert found >= 1
+
+
+def test_two_grids_side_by_side_by_hand(tmp_path):
+    def result(setting, means, hide):
+        return dict(kind="learner", setting=setting, final_mean=means,
+                    fire_config=FireConfig(hide_after_offgrid_move=hide).to_dict(),
+                    learner=LearnerConfig().to_dict())
+    # the paper: 10x10 1000-demo SARSA 1607, Q-network 907
+    grid_ = {"N10_d1000_sarsa": result("N10_d1000_sarsa", [1600.0, 1610.0, 1620.0], True)}
+    other = {"N10_d1000_sarsa": result("N10_d1000_sarsa", [1000.0, 1010.0, 1020.0], False),
+             "N10_d1000_q": result("N10_d1000_q", [950.0, 960.0, 970.0], False)}
+    lines = comparison_lines(grid_, other)
+    assert lines[0] == ("| setting | `hide_after_offgrid_move=true` | `hide_after_offgrid_move=false` "
+                        "| paper | paper inside: left / right |")
+    assert lines[2] == ("| 10×10, 1000 demos, Q-Network | not run | 960 (10) [935, 985] | 907 "
+                        "| – / no, above |")
+    assert lines[3].startswith("| 10×10, 1000 demos, SARSA | 1610 (10) [1585, 1635] | 1010 (10)")
+    assert lines[3].endswith("| 1607 | yes / no, below |")
+    assert lines[-1] == ("The paper's mean inside the 95 % interval: 1 of 1 settings with "
+                         "`hide_after_offgrid_move=true`, 0 of 2 with `hide_after_offgrid_move=false`.")
+    with pytest.raises(ValueError, match="same options"):
+        comparison_lines(grid_, grid_)
+
+
+def test_report_compare_refuses_without_a_page(capsys):
+    assert cli.main(["report", "docs/results", "--compare", "docs/results"]) == 2
+    assert "--compare OTHER needs the paper suite and --page FILE" in capsys.readouterr().err

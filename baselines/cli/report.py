@@ -3,7 +3,8 @@ paper's (:mod:`baselines.experiments.paper.report`); with ``--suite multi``, the
 multi-bulldozer benchmark's report of a benchmark folder
 (:mod:`baselines.experiments.multi.report`); with ``--suite ablations``, the table of a
 folder of benchmark variants written into a page's generated block
-(:mod:`baselines.experiments.multi.ablations`)."""
+(:mod:`baselines.experiments.multi.ablations`); with ``--compare OTHER``, two paper grids
+side by side in a page's generated block (:mod:`baselines.experiments.paper.compare`)."""
 
 from __future__ import annotations
 
@@ -33,7 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"'{SUMMARY_BLOCK}' (the README's summary), linking the report")
     parser.add_argument("--page", metavar="FILE", default=None,
                         help="ablations suite: the page whose generated block "
-                             "'ablations: NAME' (NAME: DIR's folder name) gets the table")
+                             "'ablations: NAME' (NAME: DIR's folder name) gets the table; "
+                             "with --compare: the page that gets the comparison")
+    parser.add_argument("--compare", metavar="OTHER", default=None,
+                        help="paper suite: instead of the report, write DIR's grid beside "
+                             "OTHER's (another reproduce folder, run with other options) into "
+                             "--page's generated block 'comparison: DIR vs OTHER'")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -41,6 +47,10 @@ def main(args: argparse.Namespace) -> int:
         if args.suite == "ablations":
             out = _ablations(args)
             print(f"wrote the table of {args.dir} into {out}")
+            return 0
+        if args.compare is not None:
+            out = _comparison(args)
+            print(f"wrote the comparison of {args.dir} and {args.compare} into {out}")
             return 0
         if args.suite == "multi":
             from baselines.experiments.multi.report import write_multi_report
@@ -63,6 +73,19 @@ def _ablations(args: argparse.Namespace) -> Path:
         raise ValueError("--suite ablations needs --page FILE (the page to write the table into)")
     root = Path(args.dir)
     write_block(args.page, f"ablations: {root.resolve().name}", table(root))
+    return Path(args.page)
+
+
+def _comparison(args: argparse.Namespace) -> Path:
+    from baselines.experiments.generated import write_block
+    from baselines.experiments.paper.compare import block_name, comparison_lines
+    from baselines.experiments.paper.report import load_results
+
+    if args.suite != "paper" or args.page is None:
+        raise ValueError("--compare OTHER needs the paper suite and --page FILE (the page "
+                         "to write the comparison into)")
+    lines = comparison_lines(load_results(Path(args.dir)), load_results(Path(args.compare)))
+    write_block(args.page, block_name(args.dir, args.compare), lines)
     return Path(args.page)
 
 

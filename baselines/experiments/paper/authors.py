@@ -89,7 +89,7 @@ def load(folder) -> dict[str, dict]:
 
 def missing_settings(authors: dict[str, dict]) -> list[str]:
     """The settings of the paper's tables that the authors' logs lack."""
-    return [setting_name(*c) for c in published.cells() if setting_name(*c) not in authors]
+    return [setting_name(*c) for c in published.settings() if setting_name(*c) not in authors]
 
 
 def against_authors(ours: dict, theirs: dict) -> dict:

@@ -53,6 +53,3 @@ of 652; it is kept as printed."""
 def settings() -> list[tuple[int, int, str]]:
     """Every (grid size, demonstrations, algorithm) the tables report."""
     return [(n, d, a) for (n, d), means in MEANS.items() for a in means]
-
-
-cells = settings  # its name before "cell" came to mean a benchmark cell (paper/authors.py)

@@ -195,7 +195,7 @@ def _config(result: dict, section: str) -> dict:
     return cls.from_dict(result[section]).to_dict()
 
 
-def _values_used(learners: list[dict], section: str, key: str) -> list[str]:
+def values_used(learners: list[dict], section: str, key: str) -> list[str]:
     """The distinct values (as JSON) the learner settings used for one option."""
     return sorted({json.dumps(_config(r, section)[key]) for r in learners})
 
@@ -207,7 +207,7 @@ def options_used(results: dict) -> list[str]:
         return ["No learner setting has run yet."]
     lines = ["| option | value used | the implementation's | meaning |", "|---|---|---|---|"]
     for section, key, impl, meaning in TEXT_VS_IMPLEMENTATION:
-        used = _values_used(learners, section, key)
+        used = values_used(learners, section, key)
         mark = "" if used == [json.dumps(impl)] else " **(differs)**"
         lines.append(f"| `{key}` | {', '.join(f'`{u}`' for u in used)}{mark} | `{json.dumps(impl)}` | {meaning} |")
     lines += ["", "Every run generates its own demonstrations from its seed."]
@@ -225,7 +225,7 @@ def reproduce_command(results: dict) -> str:
                 "learner": LearnerConfig().to_dict()}
     flags = [] if preset == DEFAULT_PRESET else [f" --preset {preset}"]
     for section, key, _, _ in TEXT_VS_IMPLEMENTATION:
-        used = _values_used(learners, section, key)
+        used = values_used(learners, section, key)
         if len(used) == 1 and used != [json.dumps(defaults[section][key])]:
             flags.append(f" --set {key}={used[0]}")
     return "".join(flags)
