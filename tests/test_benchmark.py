@@ -4,6 +4,7 @@ resuming, refusals, and the committed report rebuilt from ``docs/results/multi``
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -201,6 +202,23 @@ def test_the_committed_report_regenerates_from_the_committed_results(tmp_path):
     for line in shown:
         for part in line.split("](")[1:]:
             assert (tmp_path / part.split(")")[0]).exists()
+
+
+def test_the_readme_benchmark_summary_is_the_one_ffire_report_writes(tmp_path, monkeypatch):
+    """The README's block is what `ffire report docs/results/multi --suite multi --readme
+    README.md` writes; its GIFs and its link resolve from the README."""
+    readme = DOCS.parent / "README.md"
+    copy = tmp_path / "README.md"
+    copy.write_text(readme.read_text())
+    monkeypatch.chdir(DOCS.parent)
+    assert cli(["report", "docs/results/multi", "--suite", "multi", "--docs",
+                     str(tmp_path / "docs"), "--readme", str(copy)]) == 0
+    body = read_block(copy, "benchmark-summary")
+    assert body == read_block(readme, "benchmark-summary")  # links relative to the README alike
+    assert "cells have run" in body and body.count("\n- ") == 3
+    for target in re.findall(r"\]\(([^)]+)\)", read_block(readme, "benchmark-summary")):
+        assert (DOCS.parent / target).exists(), target
+    assert copy.read_text().replace(body, "") == readme.read_text().replace(body, "")
 
 
 @pytest.mark.parametrize("page", ["multi_v1", "modern_learners"])

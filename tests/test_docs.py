@@ -197,6 +197,6 @@ def test_unpaired_markers_are_found(text, problem):
 
 
 def test_the_generated_blocks_are_paired():
-    assert generated_blocks(README.read_text()) == ["reproduction-summary"]
+    assert generated_blocks(README.read_text()) == ["benchmark-summary", "reproduction-summary"]
     for page in PAGES[1:]:
         generated_blocks(page.read_text())  # raises on a marker out of place

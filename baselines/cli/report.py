@@ -15,7 +15,8 @@ from pathlib import Path
 
 SUITES = ("paper", "multi", "ablations")
 AUTHORS = Path("docs/results/authors")  # where `ffire authors` writes by default
-SUMMARY_BLOCK = "reproduction-summary"
+SUMMARY_BLOCKS = {"paper": "reproduction-summary", "multi": "benchmark-summary"}
+"""The README's generated block each suite's ``--readme`` rewrites."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,8 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="paper suite: the authors' logged runs (`ffire authors`'s folder) to "
                              f"hold every setting against (default {AUTHORS}, when it exists)")
     parser.add_argument("--readme", metavar="FILE", default=None,
-                        help="paper suite: also rewrite this page's generated block "
-                             f"'{SUMMARY_BLOCK}' (the README's summary), linking the report")
+                        help="also rewrite this page's generated block (the README's summary), "
+                             "linking the report: " + ", ".join(
+                                 f"'{b}' ({s} suite)" for s, b in SUMMARY_BLOCKS.items()))
     parser.add_argument("--page", metavar="FILE", default=None,
                         help="ablations suite: the page whose generated block "
                              "'ablations: NAME' (NAME: DIR's folder name) gets the table; "
@@ -56,6 +58,12 @@ def main(args: argparse.Namespace) -> int:
             from baselines.experiments.multi.report import write_multi_report
 
             out = write_multi_report(Path(args.dir), Path(args.docs))
+            if args.readme:
+                from baselines.experiments.generated import write_block
+                from baselines.experiments.multi.report import summary_lines
+
+                write_block(args.readme, SUMMARY_BLOCKS["multi"],
+                            summary_lines(Path(args.dir), Path(args.docs), Path(args.readme).parent))
         else:
             out = _paper(args)
     except ValueError as e:
@@ -102,6 +110,6 @@ def _paper(args: argparse.Namespace) -> Path:
                              "is missing)")
         readme = Path(args.readme)
         page = Path(os.path.relpath(out, readme.parent)).as_posix()
-        write_block(readme, SUMMARY_BLOCK,
+        write_block(readme, SUMMARY_BLOCKS["paper"],
                     summary_lines(load_results(Path(args.dir)), authors.load(folder), page))
     return out

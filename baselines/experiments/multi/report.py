@@ -139,24 +139,52 @@ def beats_team(results: list[dict]) -> list[str]:
     return lines
 
 
-def goal_lines(results: list[dict], complete: bool, guide: str) -> list[str]:
-    """The benchmark's goals (:func:`~baselines.experiments.multi.verdicts.goals`), each
-    with whether the cells that ran meet it (``complete``: every cell of the edition has
-    run, so a goal not met is missed) and what it was read from."""
+def goal_rows(results: list[dict], complete: bool) -> list[tuple[Goal, str, str]]:
+    """Each of the benchmark's goals (:func:`~baselines.experiments.multi.verdicts.goals`)
+    with its status (``complete``: every cell of the edition has run) and what it was
+    read from."""
     first, second, third = goals(results)
-    rows = []
-    for goal, evidence in ((first, _beaten(first)), (second, _not_beating(second)),
-                           (third, _largest_gap(third))):
-        if goal.met is None:
-            status = "not yet run"
-        elif complete:
-            status = "met" if goal.met else "**missed**"
-        else:  # "at least one" holds for good once met; "every" only so far
-            status = ("met" if goal is first else "met so far") if goal.met else "not met so far"
-        rows.append(f"| {goal.text} | {status} | {evidence} |")
+    return [(g, g.status(complete), evidence) for g, evidence in
+            ((first, _beaten(first)), (second, _not_beating(second)), (third, _largest_gap(third)))]
+
+
+def goal_lines(results: list[dict], complete: bool, guide: str) -> list[str]:
+    rows = [f"| {g.text} | {'**missed**' if status == 'missed' else status} | {evidence} |"
+            for g, status, evidence in goal_rows(results, complete)]
     return [f"The goals set for the second edition ([the guide]({guide}), \"Goals\"), on the "
             "test fires, from the cells that have run.", "",
             "| goal | | read from |", "|---|---|---|", *rows]
+
+
+def summary_lines(root: Path, docs: Path, where: Path) -> list[str]:
+    """The front page's summary of the report that :func:`write_multi_report` wrote into
+    ``docs`` from ``root``, for a page in ``where``: how much has run, each goal's status,
+    the best learned team on a wind-driven fire beside the team heuristic (when the report
+    showed their GIFs), and the link to the report."""
+    def rel(path: Path) -> str:
+        return Path(os.path.relpath(path, where)).as_posix()
+
+    results, folder = load_cells(Path(root))
+    spec_path = _spec_path(Path(root), folder)
+    expected = len(json.loads(spec_path.read_text())["cells"]) if spec_path else len(cells())
+    page, figures = Path(docs) / REPORT, Path(docs) / "figures" / "multi"
+    learned = sum(r["learner_kind"] != "heuristic" for r in results)
+    lines = [f"{len(results)} of {expected} cells have run, {learned} of them with a learner; "
+             "on the test fires:"]
+    lines += [f"- {g.text}: **{status}**" + ("" if evidence == "–" else f"; {evidence}") + "."
+              for g, status, evidence in goal_rows(results, len(results) >= expected)]
+    link = f"The tables, each cell's verdict, the curves and the cost: [{rel(page)}]({rel(page)})."
+    best = _best_learned(results, "wildland-wind")
+    if best is not None:
+        team = f"{best['scenario']}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
+        gifs = [figures / f"{name}.gif" for name in (best["name"], team)]
+        if all(g.exists() for g in gifs):
+            lines += ["", f"![{best['name']}]({rel(gifs[0])}) ![{team}]({rel(gifs[1])})",
+                      f"{LEARNERS[best['learner']].label} (left) and the team heuristic (right) "
+                      f"on one wind-driven fire, {best['grid_size']}×{best['grid_size']}, "
+                      f"k = {best['n_bulldozers']}. {link}"]
+            return lines
+    return lines + ["", link]
 
 
 def _beaten(goal: Goal) -> str:
@@ -330,7 +358,7 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     root, docs = Path(root), Path(docs)
     results, folder = load_cells(root)
     copy_to, figures = docs / "results" / "multi", docs / "figures" / "multi"
-    spec_path = next((p for p in (root / BENCHMARK_FILE, folder / BENCHMARK_FILE) if p.exists()), None)
+    spec_path = _spec_path(root, folder)
     spec = json.loads(spec_path.read_text()) if spec_path else None
     copy_results([r["name"] for r in results], folder, spec_path, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
@@ -358,6 +386,11 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     out = docs / REPORT
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def _spec_path(root: Path, folder: Path) -> Path | None:
+    """The benchmark's ``benchmark.json``: in the run folder, or beside committed results."""
+    return next((p for p in (root / BENCHMARK_FILE, folder / BENCHMARK_FILE) if p.exists()), None)
 
 
 def _guide_folder(docs: Path) -> Path | None:

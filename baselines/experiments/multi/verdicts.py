@@ -98,6 +98,16 @@ class Goal:
     text: str
     met: bool | None  # None: no cell it speaks of has run
     comparisons: list[Comparison]
+    some: bool  # "in at least one cell": once met it stays met as more cells run
+
+    def status(self, complete: bool) -> str:
+        """Met or missed once every cell of the edition has run (``complete``), else
+        whether it is met so far."""
+        if self.met is None:
+            return "not yet run"
+        if complete or (self.met and self.some):
+            return "met" if self.met else "missed"
+        return "met so far" if self.met else "not met so far"
 
 
 def goals(results: list[dict]) -> list[Goal]:
@@ -106,10 +116,11 @@ def goals(results: list[dict]) -> list[Goal]:
     paper = [c for c in best_against(results) if c.learned["scenario"] == "paper"]
     return [
         Goal("A learned team beats the team heuristic in at least one wildland-wind cell",
-             any(c.verdict == "beats" for c in wind) if wind else None, wind),
+             any(c.verdict == "beats" for c in wind) if wind else None, wind, some=True),
         Goal("Every learner beats k clockwise agents on wildland-wind at k = 4",
-             all(c.verdict == "beats" for c in clockwise) if clockwise else None, clockwise),
+             all(c.verdict == "beats" for c in clockwise) if clockwise else None, clockwise,
+             some=False),
         Goal(f"On the paper's fire the best learner is within {PAPER_GAP:.0%} of the team "
              "heuristic in every cell",
-             all(c.gap <= PAPER_GAP for c in paper) if paper else None, paper),
+             all(c.gap <= PAPER_GAP for c in paper) if paper else None, paper, some=False),
     ]
