@@ -26,7 +26,8 @@ from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, LEARNERS, Pr
                                                edition)
 from baselines.experiments.multi.figures import learning_curves, return_vs_k
 from baselines.experiments.multi.results import read_cell_result
-from baselines.experiments.multi.verdicts import Goal, best_against, goals, known, verdict
+from baselines.experiments.multi.verdicts import (PAPER_GAP, Goal, best_against, goals, known,
+                                                  verdict)
 from baselines.experiments.statistics import seed_stats
 from baselines.experiments.suite import WORK_DIR, copy_results, json_files, results_folder
 from baselines.runs.jobs import wall_times
@@ -209,8 +210,9 @@ def _largest_gap(goal: Goal) -> str:
     if not goal.comparisons:
         return "–"
     worst = max(goal.comparisons, key=lambda c: c.gap)
-    return (f"the largest gap {worst.gap:.1%} ({LEARNERS[worst.learned['learner']].label}, "
-            f"{_cell_name(worst.learned)})")
+    within = sum(c.gap <= PAPER_GAP for c in goal.comparisons)
+    return (f"{within} of {len(goal.comparisons)} cells within; the largest gap {worst.gap:.1%} "
+            f"({LEARNERS[worst.learned['learner']].label}, {_cell_name(worst.learned)})")
 
 
 GIF_BULLDOZERS = {"wildland-wind": (1, 4)}
