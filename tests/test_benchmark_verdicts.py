@@ -1,5 +1,5 @@
-"""The benchmark's verdicts and goals (baselines/experiments/multi/verdicts.py): exact
-cases by hand and a property of the verdict over random seeds."""
+"""The benchmark's verdicts, goals and trends (baselines/experiments/multi/verdicts.py):
+exact cases by hand and a property of the verdict over random seeds."""
 
 import math
 
@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from baselines.experiments.multi.report import goal_lines
-from baselines.experiments.multi.verdicts import (PAPER_GAP, best_against, compare, every_against,
-                                                  goals, verdict)
+from baselines.experiments.multi.verdicts import (PAPER_GAP, TREND_WINDOW, best_against, compare,
+                                                  every_against, goals, trend, trend_reading,
+                                                  verdict)
 from baselines.experiments.statistics import welch_difference
 
 
@@ -75,3 +76,19 @@ def test_the_verdict_turns_with_the_sides_and_agrees_with_the_interval(a, b):
         assert (ab.verdict == "beats") == (d["ci_low"] > 0)
         assert (ab.verdict == "loses") == (d["ci_high"] < 0)
     assert verdict(dict(diff=1.0, ci_low=math.nan, ci_high=math.nan)) == "–"
+
+
+def test_the_trend_compares_the_last_fifth_of_env_steps_with_the_fifth_before():
+    steps = [10 * i for i in range(1, 11)]  # blocks ending at 10, 20, ..., 100 env steps
+    rising = dict(curve_steps=[steps, steps], curve_return=[list(range(10)), [2 * x for x in range(10)]])
+    st = trend(rising)  # seed 0: mean(8, 9) - mean(6, 7) = 2; seed 1: 4
+    assert (st["n"], st["mean"]) == (2, 3.0) and trend_reading(st) == "level"  # t(1) is wide
+    three = dict(curve_steps=[steps] * 3, curve_return=[list(range(10)), list(range(1, 11)),
+                                                        [x + 0.1 * (x >= 8) for x in range(10)]])
+    assert trend_reading(trend(three)) == "still rising"  # changes 2, 2, 2.1
+    falling = dict(curve_steps=[steps] * 3, curve_return=[list(range(10, 0, -1))] * 2
+                   + [[10 - x - 0.1 * (x >= 8) for x in range(10)]])
+    assert trend_reading(trend(falling)) == "falling"
+    # a seed whose curve has no block in one window is left out; none at all: no trend
+    assert trend(dict(curve_steps=[[100]], curve_return=[[5.0]])) is None
+    assert trend_reading(None) == "–" and TREND_WINDOW == 0.2

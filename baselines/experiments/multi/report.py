@@ -26,8 +26,8 @@ from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, LEARNERS, Pr
                                                edition)
 from baselines.experiments.multi.figures import learning_curves, return_vs_k
 from baselines.experiments.multi.results import read_cell_result
-from baselines.experiments.multi.verdicts import (PAPER_GAP, Goal, best_against, goals, known,
-                                                  verdict)
+from baselines.experiments.multi.verdicts import (PAPER_GAP, TREND_WINDOW, Goal, best_against,
+                                                  goals, known, trend, trend_reading, verdict)
 from baselines.experiments.statistics import seed_stats
 from baselines.experiments.suite import WORK_DIR, copy_results, json_files, results_folder
 from baselines.runs.jobs import wall_times
@@ -215,6 +215,26 @@ def _largest_gap(goal: Goal) -> str:
             f"({LEARNERS[worst.learned['learner']].label}, {_cell_name(worst.learned)})")
 
 
+def trend_lines(results: list[dict]) -> list[str]:
+    """Per learned cell, whether its training return was still rising at the end of its
+    budget (:func:`~baselines.experiments.multi.verdicts.trend`)."""
+    rows = []
+    for r in results:
+        if r["learner_kind"] == "heuristic":
+            continue
+        st = trend(r)
+        change = "–" if st is None else format_margin(
+            dict(diff=st["mean"], ci_low=st["ci_low"], ci_high=st["ci_high"]))
+        rows.append(f"| {_cell_name(r)} | {LEARNERS[r['learner']].label} | {change} "
+                    f"| {trend_reading(st)} |")
+    if not rows:
+        return ["No cell with a learner has run yet."]
+    return [f"Each seed's mean training return over the last {TREND_WINDOW:.0%} of its env steps "
+            f"minus the {TREND_WINDOW:.0%} before, then the mean over seeds with its 95 % "
+            "interval: still rising when the interval lies above zero.", "",
+            "| cell | learner | change [95 % CI] | reading |", "|---|---|---|---|", *rows]
+
+
 GIF_BULLDOZERS = {"wildland-wind": (1, 4)}
 """The k at which a scenario's GIFs also show the best learned team of the cell (the
 wind's fire is where k matters), beside each scenario's best learned cell overall."""
@@ -372,7 +392,8 @@ def write_multi_report(root: Path, docs: Path) -> Path:
                                  "## Does a learner beat the team heuristic?", "",
                                  *beats_team(results), "", "## The benchmark's goals", "",
                                  *goal_lines(results, len(results) >= expected, guide_link(docs)),
-                                 "", "## Figures", ""]
+                                 "", "## Had each learner finished learning?", "",
+                                 *trend_lines(results), "", "## Figures", ""]
     for scenario in BENCHMARK_SCENARIOS:
         if not any(r["scenario"] == scenario for r in results):
             continue

@@ -1,5 +1,6 @@
-"""The benchmark's verdicts: a learner against a heuristic of its cell, and the edition's
-goals read off them (docs/baselines.md, the benchmark's protocol).
+"""The benchmark's verdicts: a learner against a heuristic of its cell, the edition's
+goals read off them, and whether a learner was still improving when its budget ran out
+(docs/baselines.md, the benchmark's protocol).
 
 Every comparison is on the test fires (each seed's final policy, greedy, on the cell's
 200 fires of ``Stream.EVAL``), the fires a heuristic's return is measured on: the
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines.experiments.statistics import welch_difference
+from baselines.experiments.statistics import seed_stats, welch_difference
 
 PAPER_GAP = 0.05
 """The paper-fire goal: the best learner's greedy return within this fraction of the team
@@ -124,3 +125,31 @@ def goals(results: list[dict]) -> list[Goal]:
              "heuristic in every cell",
              all(c.gap <= PAPER_GAP for c in paper) if paper else None, paper, some=False),
     ]
+
+
+TREND_WINDOW = 0.2
+"""The share of a seed's env steps in each of the two windows :func:`trend` compares."""
+
+
+def trend(result: dict) -> dict | None:
+    """Per seed, the mean of its learning curve's blocks (training returns) that end in the
+    last :data:`TREND_WINDOW` of its env steps minus the mean of those in the window
+    before; over seeds their mean with its 95 % Student-t interval
+    (:func:`~baselines.experiments.statistics.seed_stats`). None when no seed has a block
+    in both windows."""
+    changes = []
+    for steps, returns in zip(result["curve_steps"], result["curve_return"]):
+        steps, returns = np.asarray(steps, np.float64), np.asarray(returns, np.float64)
+        end = steps[-1]
+        last = returns[steps > (1 - TREND_WINDOW) * end]
+        before = returns[(steps > (1 - 2 * TREND_WINDOW) * end) & (steps <= (1 - TREND_WINDOW) * end)]
+        if len(last) and len(before):
+            changes.append(float(last.mean() - before.mean()))
+    return seed_stats(changes) if changes else None
+
+
+def trend_reading(stats: dict | None) -> str:
+    """still rising (the interval above zero), falling (below) or level (around zero)."""
+    if stats is None:
+        return "–"
+    return {"beats": "still rising", "loses": "falling", "ties": "level", "–": "–"}[verdict(stats)]
