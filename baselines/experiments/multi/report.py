@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.experiments.multi.benchmark import BENCHMARK_FILE, GIF, RESULT_KIND
-from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, LEARNERS, Protocol, cells,
+from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, LEARNERS, Cell, Protocol, cells,
                                                edition)
 from baselines.experiments.multi.figures import learning_curves, return_vs_k
 from baselines.experiments.multi.results import read_cell_result
@@ -113,6 +113,11 @@ def format_margin(d: dict) -> str:
                                  else f" [{d['ci_low']:.0f}, {d['ci_high']:.0f}]")
 
 
+def _team_cell(r: dict) -> str:
+    """The name of the team heuristic's cell beside result ``r``."""
+    return Cell(r["scenario"], r["grid_size"], r["n_bulldozers"], "team").name
+
+
 def _cell_name(r: dict) -> str:
     return f"{r['scenario']}, {r['grid_size']}×{r['grid_size']}, k = {r['n_bulldozers']}"
 
@@ -166,8 +171,7 @@ def summary_lines(root: Path, docs: Path, where: Path) -> list[str]:
         return Path(os.path.relpath(path, where)).as_posix()
 
     results, folder = load_cells(Path(root))
-    spec_path = _spec_path(Path(root), folder)
-    expected = len(json.loads(spec_path.read_text())["cells"]) if spec_path else len(cells())
+    expected = _expected_cells(_read_spec(_spec_path(Path(root), folder)))
     page, figures = Path(docs) / REPORT, Path(docs) / "figures" / "multi"
     learned = sum(r["learner_kind"] != "heuristic" for r in results)
     lines = [f"{len(results)} of {expected} cells have run, {learned} of them with a learner; "
@@ -177,7 +181,7 @@ def summary_lines(root: Path, docs: Path, where: Path) -> list[str]:
     link = f"The tables, each cell's verdict, the curves and the cost: [{rel(page)}]({rel(page)})."
     best = _best_learned(results, "wildland-wind")
     if best is not None:
-        team = f"{best['scenario']}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
+        team = _team_cell(best)
         gifs = [figures / f"{name}.gif" for name in (best["name"], team)]
         if all(g.exists() for g in gifs):
             lines += ["", f"![{best['name']}]({rel(gifs[0])}) ![{team}]({rel(gifs[1])})",
@@ -274,7 +278,7 @@ def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: 
 
 
 def _gif_pair(best: dict, root: Path, folder: Path, copy_to: Path, figures: Path) -> list[str]:
-    team = f"{best['scenario']}_N{best['grid_size']}_k{best['n_bulldozers']}_team"
+    team = _team_cell(best)
     shown = []
     for name in (best["name"], team):
         src = next((p for p in (root / WORK_DIR / name / GIF, folder / GIF_DIR / f"{name}.gif")
@@ -381,10 +385,10 @@ def write_multi_report(root: Path, docs: Path) -> Path:
     results, folder = load_cells(root)
     copy_to, figures = docs / "results" / "multi", docs / "figures" / "multi"
     spec_path = _spec_path(root, folder)
-    spec = json.loads(spec_path.read_text()) if spec_path else None
+    spec = _read_spec(spec_path)
     copy_results([r["name"] for r in results], folder, spec_path, copy_to)
     protocol = Protocol.from_dict(spec["protocol"]) if spec else Protocol()
-    expected = len(spec["cells"]) if spec else len(cells())
+    expected = _expected_cells(spec)
     lines = _header(protocol, docs, copy_to) + _first_edition(spec, docs) + ["## Headline", "",
                                  *[x for sc in BENCHMARK_SCENARIOS
                                    for x in headline(results, sc, _headline_n(results, sc))],
@@ -414,6 +418,15 @@ def write_multi_report(root: Path, docs: Path) -> Path:
 def _spec_path(root: Path, folder: Path) -> Path | None:
     """The benchmark's ``benchmark.json``: in the run folder, or beside committed results."""
     return next((p for p in (root / BENCHMARK_FILE, folder / BENCHMARK_FILE) if p.exists()), None)
+
+
+def _read_spec(path: Path | None) -> dict | None:
+    return json.loads(path.read_text()) if path else None
+
+
+def _expected_cells(spec: dict | None) -> int:
+    """The cells of the benchmark that ran (its file's), or of today's edition without one."""
+    return len(spec["cells"]) if spec else len(cells())
 
 
 def _guide_folder(docs: Path) -> Path | None:

@@ -112,9 +112,10 @@ class Goal:
 
 
 def goals(results: list[dict]) -> list[Goal]:
-    wind = [c for c in best_against(results) if c.learned["scenario"] == "wildland-wind"]
+    best = best_against(results)
+    wind = [c for c in best if c.learned["scenario"] == "wildland-wind"]
     clockwise = every_against(results, "clockwise", "wildland-wind", 4)
-    paper = [c for c in best_against(results) if c.learned["scenario"] == "paper"]
+    paper = [c for c in best if c.learned["scenario"] == "paper"]
     return [
         Goal("A learned team beats the team heuristic in at least one wildland-wind cell",
              any(c.verdict == "beats" for c in wind) if wind else None, wind, some=True),

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from baselines.experiments.paper import published
 from baselines.experiments.paper.authors import setting_name
-from baselines.experiments.paper.report import TEXT_VS_IMPLEMENTATION, values_used
+from baselines.experiments.paper.report import TEXT_VS_IMPLEMENTATION, paper_inside, values_used
 from baselines.experiments.statistics import seed_stats
 
 
@@ -37,7 +37,7 @@ def _cell(r: dict | None, paper: float) -> tuple[str, str]:
     if r is None:
         return "not run", "–"
     s = seed_stats(r["final_mean"])
-    where = ("yes" if s["ci_low"] <= paper <= s["ci_high"]
+    where = ("yes" if paper_inside(s, paper)
              else "no, below" if s["ci_high"] < paper else "no, above")
     return f"{s['mean']:.0f} ({s['sd']:.0f}) [{s['ci_low']:.0f}, {s['ci_high']:.0f}]", where
 

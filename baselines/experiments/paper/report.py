@@ -94,7 +94,7 @@ def table(results: dict, n: int, demos: int,
             rows.append(f"| {label} | not run | | {p} | | | {theirs}| – / {sd_p} | – / {best_p} |")
             continue
         s = seed_stats(r["final_mean"])
-        inside = s["ci_low"] <= p <= s["ci_high"]
+        inside = paper_inside(s, p)
         if not inside and key != "baseline":
             outside.append(r["setting"])
         mean = f"{s['mean']:.1f}" if key == "baseline" else f"{s['mean']:.0f}"
@@ -104,6 +104,11 @@ def table(results: dict, n: int, demos: int,
                     f"{_fmt(r.get('curve_sd', float('nan')))} / {sd_p} | "
                     f"{_fmt(r.get('curve_best', float('nan')))} / {best_p} |")
     return "\n".join(rows), outside
+
+
+def paper_inside(stats: dict, paper: float) -> bool:
+    """Whether the paper's mean lies inside our 95 % interval (:func:`seed_stats`)."""
+    return stats["ci_low"] <= paper <= stats["ci_high"]
 
 
 def _against_cells(ours: dict | None, theirs: dict | None) -> str:
