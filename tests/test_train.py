@@ -1,6 +1,5 @@
 """Training loop, CLI, determinism, kill + resume, bad input, evaluate."""
 
-import functools
 import json
 import os
 import signal
@@ -146,41 +145,22 @@ def test_same_seeds_same_csv(tmp_path):
     assert cfg["fire_config"] == FIRE.to_dict() and cfg["learner"]["head"] == "dueling"
 
 
-def _past_the_first_checkpoint(run: Path, w: int) -> bool:
-    """Whether ``run``'s episodes.csv holds a row of worker ``w`` that the worker's
-    checkpoint does not (resuming must cut it back)."""
-    ckpt = worker_dir(run, w) / CHECKPOINT
-    if not ckpt.exists():
-        return False
-    state = _checkpointed(ckpt, ckpt.stat().st_mtime_ns)
-    seeds = {str(s) for s in state["seeds"]}
-    rows = (run / "episodes.csv").read_text().splitlines()[1:]
-    return sum(row.split(",")[0] in seeds for row in rows) > sum(state["episodes_done"])
-
-
-@functools.lru_cache(maxsize=4)
-def _checkpointed(ckpt: Path, mtime_ns: int) -> dict:
-    """The trainer's state in ``ckpt`` as of ``mtime_ns`` (read once per version)."""
-    from baselines.runs.checkpoint import load_checkpoint
-
-    return load_checkpoint(ckpt)["trainer"]
-
-
 @pytest.mark.parametrize("workers,extra", [(1, []), (2, []), (1, ["--action-mask"])],
                          ids=["1", "2", "1-masked"])
-def test_resume_after_sigkill_is_identical(tmp_path, workers, extra, start_cli):
+def test_resume_after_sigkill_is_identical(tmp_path, workers, extra):
     args = ["--algo", "q", "--demos", "2", "--seeds", "2", "--episodes", "60",
             "--checkpoint-every", "5", "--workers", str(workers), "--no-progress", *extra]
     full, killed = tmp_path / "full", tmp_path / "killed"
-    proc = start_cli("train", *args, "--out", killed)
-    try:  # killed a little past the last worker's first checkpoint: rows to cut back
-        wait_for(lambda: _past_the_first_checkpoint(killed, workers - 1) or proc.poll() is not None,
-                 60, "rows past the first checkpoint")
-        assert proc.poll() is None, "run finished before it could be killed"
-        workers_started = descendants(proc.pid)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
+    # killed as soon as episodes.csv holds rows past the last worker's checkpoint
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "kill_point.py"), str(workers - 1),
+                             "train", *args, "--out", str(killed)], cwd=ROOT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.DEVNULL)
+    try:
+        workers_started = wait_for_exit(proc, 120, "the run to be killed past the checkpoint")
+    finally:  # a run that was not killed must not outlive the test
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before rows passed a checkpoint"
     n_killed = len((killed / "episodes.csv").read_text().splitlines())
     assert n_killed < 1 + 2 * 60
     wait_for(lambda: not running(workers_started) and not holding(killed), 10,
