@@ -13,7 +13,8 @@ from tensordict import TensorDict  # noqa: E402
 
 from baselines.agents.rollout import run_episodes  # noqa: E402
 from baselines.experiments.multi.benchmarl_cell import EpisodeRecorder, train_seed  # noqa: E402
-from baselines.experiments.multi.cells import Cell, cell_fire_config  # noqa: E402
+from baselines.experiments.multi.cells import (BENCHMARK_SCENARIOS, Cell, cell_fire_config,  # noqa: E402
+                                             cells)
 from ffire_marl.integrations.benchmarl import GROUP  # noqa: E402
 
 pytestmark = [pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested"),
@@ -73,3 +74,16 @@ def test_an_unknown_route_is_named(tmp_path):
     fire = cell_fire_config(Cell("paper", 10, 2, "mappo"))
     with pytest.raises(ValueError, match="unknown BenchMARL route 'serial'"):
         train_seed(fire, "mappo", 0, 2000, tmp_path, route="serial")
+
+
+@pytest.mark.parametrize("scenario", BENCHMARK_SCENARIOS)
+def test_at_k1_mappos_critic_reads_what_ippos_reads(scenario):
+    # the state (MAPPO's critic input) is the one bulldozer's observation (IPPO's), so at
+    # k = 1 the two are one learner, seed for seed, as the benchmark's results show
+    from ffire_marl.integrations.torchrl import ForestFireEnv
+
+    (cell,) = cells([scenario], [14], [1], ["team"], edition_number=2)  # its fire
+    env = ForestFireEnv(num_envs=3, config=cell_fire_config(cell), seed=5)
+    play = env.rollout(40, break_when_any_done=False)
+    for td in (play, play["next"]):
+        assert torch.equal(td[GROUP, "observation"][..., 0, :], td["state"])
