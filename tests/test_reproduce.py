@@ -481,18 +481,23 @@ def test_results_written_before_a_config_field_existed_still_count_as_finished(t
     assert {p.name: p.read_bytes() for p in (old / RESULTS).glob("*.json")} == before
 
 
-@pytest.mark.parametrize("folder, page", [
-    ("results", "reproduction.md"),  # the grid
-    ("results/implementation", "results/implementation/reproduction.md"),  # the dueling rerun
-])
-def test_the_committed_reports_regenerate_from_the_committed_results(tmp_path, monkeypatch,
-                                                                      folder, page):
-    committed = DOCS / page
-    if (committed.parent / NOTES).exists():  # the report links the notes beside it
-        (tmp_path / NOTES).write_text("")
+def test_the_committed_report_regenerates_from_the_committed_results(tmp_path, monkeypatch):
+    (tmp_path / NOTES).write_text("")  # the report links the notes beside it
     monkeypatch.chdir(DOCS.parent)  # the page names its folder as given
     authors = Path("docs/results/authors")
-    assert write_report(Path("docs") / folder, tmp_path, authors).read_text() == committed.read_text()
+    page = write_report(Path("docs/results"), tmp_path, authors).read_text()
+    assert page == (DOCS / "reproduction.md").read_text()
+
+
+def test_the_grid_without_the_offgrid_rule_keeps_a_report_that_rebuilds(tmp_path, monkeypatch):
+    """The grid run before the preset hid the bulldozer after an off-grid move
+    (docs/results/drawn_after_offgrid/): its report rebuilds from its committed results,
+    a whole grid that says which drawing it ran."""
+    monkeypatch.chdir(DOCS.parent)
+    page = write_report(Path("docs/results/drawn_after_offgrid"), tmp_path,
+                        Path("docs/results/authors")).read_text()
+    assert "`ffire report docs/results/drawn_after_offgrid` from the whole grid" in page
+    assert "| `hide_after_offgrid_move` | `false` **(differs)** |" in page
 
 
 def test_the_readme_summary_is_the_one_ffire_report_writes(tmp_path, monkeypatch):
@@ -514,18 +519,16 @@ def test_the_report_holds_each_setting_against_the_authors_runs(tmp_path):
     """With the authors' runs, each table has their mean (sd) and our p against them,
     and a section counts the settings that differ."""
     authors = DOCS / "results" / "authors"
-    page = write_report(DOCS / "results" / "implementation", tmp_path, authors).read_text()
+    page = write_report(DOCS / "results", tmp_path, authors).read_text()
     theirs = load_authors(authors)["N10_d1000_dueling-sarsa"]
     mean, sd = np.mean(theirs["final_mean"]), np.std(theirs["final_mean"], ddof=1)
     row = next(line for line in page.splitlines()
                if line.startswith("| Dueling SARSA |") and f"| {mean:.0f} ({sd:.0f}) |" in line)
     assert "p, ours vs theirs" in page and row
     assert "## Against the authors' logged runs" in page
-    run = [r for r in load_results(DOCS / "results" / "implementation").values()
-           if r["kind"] == "learner"]
+    run = [r for r in load_results(DOCS / "results").values() if r["kind"] == "learner"]
     assert f"Of the {len(run)} settings run here that they logged" in page
-    assert "authors' runs" not in write_report(DOCS / "results" / "implementation",
-                                               tmp_path / "plain").read_text()
+    assert "authors' runs" not in write_report(DOCS / "results", tmp_path / "plain").read_text()
 
 
 COMPARISON = re.compile(r"<!-- begin generated: (comparison: (\S+) vs (\S+)) -->")
