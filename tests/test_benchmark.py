@@ -180,8 +180,14 @@ def test_a_cell_without_its_result_is_rebuilt_from_its_run_to_the_same_result(ti
 
 def test_report_has_a_table_per_scenario_and_size_the_figures_and_gifs(tiny_benchmark, tmp_path):
     root, _, results = tiny_benchmark
+    stale = [tmp_path / "figures" / "multi" / "old_best.gif",
+             tmp_path / "results" / "multi" / "gifs" / "old_best.gif"]
+    for gif in stale:  # an earlier report's best learner
+        gif.parent.mkdir(parents=True)
+        gif.write_bytes(b"GIF89a")
     out = write_multi_report(root, tmp_path)
     text = out.read_text()
+    assert not any(gif.exists() for gif in stale)
     assert "### wildland-wind, 14×14" in text
     for r in results:
         assert LEARNERS[r["learner"]].label in text

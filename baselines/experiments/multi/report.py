@@ -264,7 +264,8 @@ def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: 
     """Per scenario, the best learned team's GIF beside the team heuristic's, on the same
     fire; for the scenarios of :data:`GIF_BULLDOZERS` also the best at each of their k. A
     GIF comes from the run folder (``settings/<cell>/best.gif``) or, when the report is
-    rebuilt from a results folder, from its ``gifs/``."""
+    rebuilt from a results folder, from its ``gifs/``. A GIF the page no longer shows (an
+    earlier best learner's) is removed from both folders it is copied into."""
     lines, done = [], set()
     for scenario in BENCHMARK_SCENARIOS:
         picks = [_best_learned(results, scenario)]
@@ -272,8 +273,11 @@ def gifs(results: list[dict], root: Path, folder: Path, copy_to: Path, figures: 
         for best in picks:
             if best is None or best["name"] in done:
                 continue
-            done.add(best["name"])
+            done |= {best["name"], _team_cell(best)}
             lines += _gif_pair(best, root, folder, copy_to, figures)
+    for gif in [*figures.glob("*.gif"), *(copy_to / GIF_DIR).glob("*.gif")]:
+        if gif.stem not in done:
+            gif.unlink()
     return lines
 
 
