@@ -31,7 +31,7 @@ def past_the_checkpoint(run: Path, w: int) -> bool:
     return sum(row.split(",")[0] in seeds for row in rows) > sum(state["episodes_done"])
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=1)  # the latest version only: a state holds the replay
 def _checkpointed(ckpt: Path, mtime_ns: int) -> dict:
     """The trainer's state in ``ckpt`` as of ``mtime_ns`` (read once per version)."""
     from baselines.runs.checkpoint import load_checkpoint
